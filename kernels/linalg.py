@@ -1,0 +1,189 @@
+"""Block-sparse linear algebra for the Newton steps: 3x3-block CSR (BSR) matrix, masks for
+constrained degrees of freedom, the block-Jacobi preconditioner and the device-side updates of
+a preconditioned conjugate-gradient (PCG) solve whose scalars never leave the device (so the loop
+can run under ``wp.capture_while`` in a CUDA graph).
+
+``fixed`` (N,) vec3d holds 1 on constrained components and 0 on free ones; all vectors of the
+solve live in the free subspace (constrained components are zero).
+"""
+
+import warp as wp
+
+from .common import ONE, ZERO
+
+
+@wp.func
+def free_part(v: wp.vec3d, fixed: wp.vec3d) -> wp.vec3d:
+    return wp.cw_mul(wp.vec3d(ONE, ONE, ONE) - fixed, v)
+
+
+@wp.kernel(enable_backward=False)
+def project_free(v: wp.array(dtype=wp.vec3d), fixed: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    v[i] = free_part(v[i], fixed[i])
+
+
+@wp.kernel(enable_backward=False)
+def bsr_mv_free(
+    row_offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat33d),
+    x: wp.array(dtype=wp.vec3d),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    y: wp.array(dtype=wp.vec3d),
+):
+    """y = P (A + shift[0] I) x, P the projection on free components (one thread per block row)."""
+    i = wp.tid()
+    s = shift[0] * x[i]
+    for k in range(row_offsets[i], row_offsets[i + 1]):
+        s += values[k] @ x[columns[k]]
+    y[i] = free_part(s, fixed[i])
+
+
+@wp.kernel(enable_backward=False)
+def block_jacobi_inverse(
+    values: wp.array(dtype=wp.mat33d),
+    diag_index: wp.array(dtype=wp.int32),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    inverse: wp.array(dtype=wp.mat33d),
+):
+    """Inverse of the free part of each diagonal block (identity on constrained components).
+
+    If the block is not positive definite (the Hessian can be indefinite under strong
+    activation) fall back to 1/|D_ii| so the preconditioner stays SPD and PCG stays valid.
+    """
+    i = wp.tid()
+    D = values[diag_index[i]] + shift[0] * wp.identity(n=3, dtype=wp.float64)
+    m = fixed[i]
+    Pm = wp.mat33d(ONE - m[0], ZERO, ZERO, ZERO, ONE - m[1], ZERO, ZERO, ZERO, ONE - m[2])
+    Mm = wp.mat33d(m[0], ZERO, ZERO, ZERO, m[1], ZERO, ZERO, ZERO, m[2])
+    Dp = Pm @ D @ Pm + Mm
+    d0 = Dp[0, 0]
+    d1 = d0 * Dp[1, 1] - Dp[0, 1] * Dp[1, 0]
+    d2 = wp.determinant(Dp)
+    if d0 > ZERO and d1 > ZERO and d2 > ZERO:
+        inverse[i] = Pm @ wp.inverse(Dp) @ Pm
+    else:
+        inv = wp.mat33d()
+        for k in range(3):
+            dk = wp.abs(D[k, k])
+            if dk > ZERO:
+                inv[k, k] = (ONE - m[k]) / dk
+        inverse[i] = inv
+
+
+@wp.kernel(enable_backward=False)
+def apply_block_diagonal(inverse: wp.array(dtype=wp.mat33d), r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    z[i] = inverse[i] @ r[i]
+
+
+@wp.kernel(enable_backward=False)
+def pcg_start(
+    rhs: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    x: wp.array(dtype=wp.vec3d),
+    r: wp.array(dtype=wp.vec3d),
+    z: wp.array(dtype=wp.vec3d),
+    p: wp.array(dtype=wp.vec3d),
+):
+    """x = 0, r = rhs, z = M^-1 r, p = z."""
+    i = wp.tid()
+    ri = rhs[i]
+    x[i] = wp.vec3d()
+    r[i] = ri
+    zi = inverse[i] @ ri
+    z[i] = zi
+    p[i] = zi
+
+
+@wp.kernel(enable_backward=False)
+def pcg_set_tolerance(
+    rz: wp.array(dtype=wp.float64),
+    rr: wp.array(dtype=wp.float64),
+    rel_tol: wp.float64,
+    max_iter: int,
+    tol2: wp.array(dtype=wp.float64),
+    counters: wp.array(dtype=wp.int32),
+):
+    """tol2 = (rel_tol |r0|)^2; counters = [continue, iterations, negative curvature, max_iter]."""
+    tol2[0] = rel_tol * rel_tol * rr[0]
+    counters[1] = 0
+    counters[2] = 0
+    counters[3] = max_iter
+    if rr[0] > tol2[0] and max_iter > 0:
+        counters[0] = 1
+    else:
+        counters[0] = 0
+
+
+@wp.kernel(enable_backward=False)
+def pcg_update_x(
+    rz: wp.array(dtype=wp.float64),
+    pq: wp.array(dtype=wp.float64),
+    p: wp.array(dtype=wp.vec3d),
+    q: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    x: wp.array(dtype=wp.vec3d),
+    r: wp.array(dtype=wp.vec3d),
+    z: wp.array(dtype=wp.vec3d),
+):
+    """alpha = rz / pAp; x += alpha p; r -= alpha Ap; z = M^-1 r. Skipped on non-positive curvature."""
+    i = wp.tid()
+    if pq[0] <= ZERO:
+        return
+    alpha = rz[0] / pq[0]
+    x[i] = x[i] + alpha * p[i]
+    ri = r[i] - alpha * q[i]
+    r[i] = ri
+    z[i] = inverse[i] @ ri
+
+
+@wp.kernel(enable_backward=False)
+def pcg_update_p(
+    rz: wp.array(dtype=wp.float64),
+    rz_new: wp.array(dtype=wp.float64),
+    pq: wp.array(dtype=wp.float64),
+    z: wp.array(dtype=wp.vec3d),
+    p: wp.array(dtype=wp.vec3d),
+):
+    """p = z + (rz_new / rz) p."""
+    i = wp.tid()
+    if pq[0] <= ZERO:
+        return
+    p[i] = z[i] + (rz_new[0] / rz[0]) * p[i]
+
+
+@wp.kernel(enable_backward=False)
+def pcg_advance(
+    rz: wp.array(dtype=wp.float64),
+    rz_new: wp.array(dtype=wp.float64),
+    rr: wp.array(dtype=wp.float64),
+    pq: wp.array(dtype=wp.float64),
+    tol2: wp.array(dtype=wp.float64),
+    counters: wp.array(dtype=wp.int32),
+):
+    """Single-thread bookkeeping after an iteration: convergence, cap, negative curvature."""
+    if pq[0] <= ZERO:
+        counters[2] = 1
+        counters[0] = 0
+        return
+    rz[0] = rz_new[0]
+    counters[1] = counters[1] + 1
+    if rr[0] <= tol2[0] or counters[1] >= counters[3]:
+        counters[0] = 0
+
+
+@wp.kernel(enable_backward=False)
+def axpy_to(x: wp.array(dtype=wp.vec3d), alpha: wp.float64, d: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
+    """out = x + alpha d."""
+    i = wp.tid()
+    out[i] = x[i] + alpha * d[i]
+
+
+@wp.kernel(enable_backward=False)
+def negate_to(src: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    out[i] = -src[i]

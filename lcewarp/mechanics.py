@@ -1,0 +1,351 @@
+"""Quasi-static mechanical equilibrium: minimize the total energy of the LCE body.
+
+Light and chemistry change over seconds while elastic waves cross a post in nanoseconds, so every
+time step solves for the minimum of the total potential with the constrained components held.
+
+The method is a truncated Newton-Krylov minimizer:
+
+- gradient and stiffness from the element kernels (``kernels/hex8.py``), stiffness assembled into
+  3x3 BSR blocks on a fixed pattern;
+- the Newton system solved by block-Jacobi PCG (``kernels/linalg.py``) with an inexact-Newton
+  forcing term; a direction of non-positive curvature (the Hessian can be indefinite under strong
+  activation) stops PCG and the iterate so far, or the preconditioned gradient, is used;
+- a backtracking line search on the energy that rejects any trial with an inverted element
+  (J <= 0 at a Gauss point or a corner) or beyond the Gent limit (Armijo condition; the energy
+  never increases);
+- if no step length is accepted, a Levenberg shift is added to the Hessian and the step retried;
+- convergence when |P g| <= rtol |P g_load|, with g_load the gradient at the rest shape under the
+  same activation and loads (the load that drives the deformation), so warm starts are judged by
+  the same yardstick as cold ones.
+
+A solve that does not converge raises :class:`EquilibriumError` and leaves the state as it was.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from lcewarp.kernels import hex8, linalg
+
+
+class EquilibriumError(RuntimeError):
+    """The equilibrium solve failed; ``report`` holds the iteration history."""
+
+    def __init__(self, message: str, report: "SolveReport"):
+        super().__init__(message)
+        self.report = report
+
+
+@dataclass
+class SolverOptions:
+    """rtol: relative force residual (|P g| / |P g_load|); max_newton: Newton iteration cap;
+    cg_forcing_max: loosest relative PCG tolerance of a Newton step (Eisenstat-Walker forcing term
+    between cg_forcing_min and this); cg_max_iter: PCG iteration cap per Newton step; armijo: sufficient
+    decrease constant; max_halvings: line-search halvings before regularizing; max_regularizations:
+    Levenberg shifts (x10 each) before giving up."""
+
+    rtol: float = 1e-6
+    max_newton: int = 60
+    cg_forcing_max: float = 0.1
+    cg_forcing_min: float = 1e-10
+    cg_max_iter: int = 4000
+    armijo: float = 1e-4
+    max_halvings: int = 30
+    max_regularizations: int = 8
+
+
+@dataclass
+class SolveReport:
+    """History of one equilibrium solve. Forces in uN, energies in pJ."""
+
+    converged: bool = False
+    newton_iterations: int = 0
+    cg_iterations: int = 0
+    load_norm: float = 0.0
+    residuals: list = field(default_factory=list)
+    energies: list = field(default_factory=list)
+    step_lengths: list = field(default_factory=list)
+    negative_curvature: int = 0
+    regularizations: int = 0
+    message: str = ""
+
+    @property
+    def relative_residual(self) -> float:
+        return self.residuals[-1] / self.load_norm if self.load_norm > 0 else 0.0
+
+
+class EquilibriumSolver:
+    """Owns the scratch arrays of the mechanics solve for one model."""
+
+    def __init__(self, model, options: SolverOptions | None = None):
+        self.model = model
+        self.options = options or SolverOptions()
+        n, e = model.node_count, model.element_count
+        with wp.ScopedDevice(model.device):
+            vec = lambda: wp.zeros(n, dtype=wp.vec3d)  # noqa: E731
+            self.gradient, self.trial_gradient, self.trial = vec(), vec(), vec()
+            self.rhs, self.direction = vec(), vec()
+            self.cg_r, self.cg_z, self.cg_p, self.cg_q = vec(), vec(), vec(), vec()
+            self.element_energy = wp.zeros(e, dtype=wp.float64)
+            self.node_energy = wp.zeros(n, dtype=wp.float64)
+            self.invalid = wp.zeros(1, dtype=wp.int32)
+            self.values = wp.zeros(model.block_count, dtype=wp.mat33d)
+            self.block_inverse = wp.zeros(n, dtype=wp.mat33d)
+            self.shift = wp.zeros(1, dtype=wp.float64)
+            self.min_jacobian_per_element = wp.zeros(e, dtype=wp.float64)
+            scalar = lambda: wp.zeros(1, dtype=wp.float64)  # noqa: E731
+            self.rz, self.rz_new, self.rr, self.pq, self.tol2 = scalar(), scalar(), scalar(), scalar(), scalar()
+            self.counters = wp.zeros(4, dtype=wp.int32)
+            self.energy_sum = scalar()
+        force_unit = model.material.mu * float(np.max(model.mesh.voxel_sizes)) ** 2
+        # Below this |g| (uN) the configuration is an equilibrium whatever the load (round-off floor).
+        self.absolute_tolerance = 1e-11 * force_unit * math.sqrt(max(model.free_dof_count, 1))
+
+    # ---- energy, gradient, Hessian -------------------------------------------------------
+    def energy_gradient(self, positions, trans_fraction, gradient=None) -> tuple[float, bool]:
+        """Total energy (pJ) at ``positions``; fills ``gradient`` (projected on free components)
+        if given. Returns (energy, valid); valid is False for an inverted or over-stretched element."""
+        m = self.model
+        with_grad = 1 if gradient is not None else 0
+        grad = gradient if gradient is not None else self.trial_gradient
+        if with_grad:
+            grad.zero_()
+        self.invalid.zero_()
+        wp.launch(
+            hex8.element_energy_gradient,
+            dim=m.element_count,
+            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, m.material_params, with_grad],
+            outputs=[self.element_energy, grad, self.invalid],
+            device=m.device,
+        )
+        energy = wp.utils.array_sum(self.element_energy)
+        if m.external_force is not None:
+            wp.launch(
+                hex8.external_load,
+                dim=m.node_count,
+                inputs=[m.rest_positions, positions, m.external_force, self.node_energy, grad, with_grad],
+                device=m.device,
+            )
+            energy += wp.utils.array_sum(self.node_energy)
+        if with_grad:
+            wp.launch(linalg.project_free, dim=m.node_count, inputs=[grad, m.fixed], device=m.device)
+        valid = int(self.invalid.numpy()[0]) == 0 and math.isfinite(energy)
+        return energy, valid
+
+    def assemble_hessian(self, positions, trans_fraction) -> None:
+        """Stiffness blocks at ``positions`` into ``self.values`` and their block-Jacobi inverse."""
+        m = self.model
+        self.values.zero_()
+        wp.launch(
+            hex8.element_hessian,
+            dim=m.element_count * 8,
+            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, m.material_params, m.element_blocks],
+            outputs=[self.values],
+            device=m.device,
+        )
+        self._update_preconditioner()
+
+    def _update_preconditioner(self) -> None:
+        m = self.model
+        wp.launch(
+            linalg.block_jacobi_inverse,
+            dim=m.node_count,
+            inputs=[self.values, m.diag_index, m.fixed, self.shift],
+            outputs=[self.block_inverse],
+            device=m.device,
+        )
+
+    def hessian_product(self, x, y) -> None:
+        """y = P (H + shift) x with the last assembled Hessian."""
+        m = self.model
+        wp.launch(
+            linalg.bsr_mv_free,
+            dim=m.node_count,
+            inputs=[m.row_offsets, m.columns, self.values, x, m.fixed, self.shift],
+            outputs=[y],
+            device=m.device,
+        )
+
+    def min_jacobian(self, positions) -> float:
+        """Smallest det F over every element's Gauss points and corners."""
+        m = self.model
+        wp.launch(
+            hex8.element_min_jacobian,
+            dim=m.element_count,
+            inputs=[m.rest_positions, positions, m.hexes],
+            outputs=[self.min_jacobian_per_element],
+            device=m.device,
+        )
+        return float(self.min_jacobian_per_element.numpy().min())
+
+    # ---- linear solve ----------------------------------------------------------------------
+    def _pcg_iteration(self):
+        self.hessian_product(self.cg_p, self.cg_q)
+        wp.utils.array_inner(self.cg_p, self.cg_q, out=self.pq)
+        n, dev = self.model.node_count, self.model.device
+        wp.launch(
+            linalg.pcg_update_x,
+            dim=n,
+            inputs=[self.rz, self.pq, self.cg_p, self.cg_q, self.block_inverse],
+            outputs=[self.direction, self.cg_r, self.cg_z],
+            device=dev,
+        )
+        wp.utils.array_inner(self.cg_r, self.cg_z, out=self.rz_new)
+        wp.utils.array_inner(self.cg_r, self.cg_r, out=self.rr)
+        wp.launch(linalg.pcg_update_p, dim=n, inputs=[self.rz, self.rz_new, self.pq, self.cg_z], outputs=[self.cg_p], device=dev)
+        wp.launch(
+            linalg.pcg_advance, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.pq, self.tol2], outputs=[self.counters], device=dev
+        )
+
+    def solve_linear(self, rhs, rel_tol: float) -> tuple[int, bool]:
+        """Approximately solve P (H + shift) d = rhs into ``self.direction`` by block-Jacobi PCG.
+
+        Returns (iterations, negative_curvature). On non-positive curvature at the first
+        iteration the direction is the preconditioned right-hand side M^-1 rhs.
+        """
+        m = self.model
+        wp.launch(
+            linalg.pcg_start,
+            dim=m.node_count,
+            inputs=[rhs, self.block_inverse],
+            outputs=[self.direction, self.cg_r, self.cg_z, self.cg_p],
+            device=m.device,
+        )
+        wp.utils.array_inner(self.cg_r, self.cg_z, out=self.rz)
+        wp.utils.array_inner(self.cg_r, self.cg_r, out=self.rr)
+        wp.launch(
+            linalg.pcg_set_tolerance,
+            dim=1,
+            inputs=[self.rz, self.rr, float(rel_tol), int(self.options.cg_max_iter)],
+            outputs=[self.tol2, self.counters],
+            device=m.device,
+        )
+        wp.capture_while(self.counters, self._pcg_iteration)
+        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
+        if negative and iterations == 0:
+            wp.copy(self.direction, self.cg_p)  # p = z0 = M^-1 rhs
+        return iterations, bool(negative)
+
+    # ---- Newton ---------------------------------------------------------------------------
+    def load_norm(self, trans_fraction) -> float:
+        """|P g| at the rest shape: the force that activation and loads exert before any motion, uN."""
+        self.energy_gradient(self.model.rest_positions, trans_fraction, self.trial_gradient)
+        return math.sqrt(wp.utils.array_inner(self.trial_gradient, self.trial_gradient))
+
+    def solve(self, state) -> SolveReport:
+        """Move ``state.positions`` to the equilibrium for ``state.trans_fraction`` (warm start).
+
+        Raises EquilibriumError (state unchanged) if it does not converge.
+        """
+        opt, m = self.options, self.model
+        x, tf = state.positions, state.trans_fraction
+        report = SolveReport(load_norm=self.load_norm(tf))
+        tolerance = max(opt.rtol * report.load_norm, self.absolute_tolerance)
+        start = wp.clone(x)
+
+        def fail(reason: str):
+            wp.copy(x, start)
+            report.message = reason
+            raise EquilibriumError(reason, report)
+
+        energy, valid = self.energy_gradient(x, tf, self.gradient)
+        if not valid:
+            fail("the starting configuration has an inverted element or exceeds the Gent limit")
+        self.shift.zero_()
+        shift = 0.0
+        forcing = opt.cg_forcing_max
+        for newton in range(opt.max_newton + 1):
+            gnorm = math.sqrt(wp.utils.array_inner(self.gradient, self.gradient))
+            report.residuals.append(gnorm)
+            report.energies.append(energy)
+            if not math.isfinite(gnorm):
+                fail(f"non-finite force residual at Newton iteration {newton}")
+            if gnorm <= tolerance:
+                report.converged = True
+                report.newton_iterations = newton
+                report.message = "converged"
+                return report
+            if newton == opt.max_newton:
+                break
+            self.assemble_hessian(x, tf)
+            wp.launch(linalg.negate_to, dim=m.node_count, inputs=[self.gradient], outputs=[self.rhs], device=m.device)
+            forcing = self._forcing(report.residuals, forcing, tolerance)
+            for regularization in range(opt.max_regularizations + 1):
+                its, negative = self.solve_linear(self.rhs, forcing)
+                report.cg_iterations += its
+                report.negative_curvature += int(negative)
+                slope = wp.utils.array_inner(self.gradient, self.direction)
+                if not slope < 0.0:
+                    # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
+                    wp.launch(linalg.apply_block_diagonal, dim=m.node_count, inputs=[self.block_inverse, self.rhs],
+                              outputs=[self.direction], device=m.device)
+                    slope = wp.utils.array_inner(self.gradient, self.direction)
+                step = self._line_search(x, tf, energy, gnorm, slope)
+                if step is not None:
+                    break
+                # Regularize: H + shift I, shift growing from 1e-4 of the mean diagonal stiffness.
+                shift = max(10.0 * shift, 1e-4 * self._mean_diagonal())
+                report.regularizations += 1
+                self.shift.fill_(shift)
+                self._update_preconditioner()
+            else:
+                fail(f"line search found no admissible step at Newton iteration {newton} (|g| = {gnorm:.3e} uN)")
+            alpha, energy = step
+            report.step_lengths.append(alpha)
+            wp.copy(x, self.trial)
+            self.gradient, self.trial_gradient = self.trial_gradient, self.gradient
+            if shift > 0.0:
+                shift *= 0.1 if shift > 1e-12 else 0.0
+                self.shift.fill_(shift)
+        report.newton_iterations = opt.max_newton
+        fail(
+            f"no convergence in {opt.max_newton} Newton iterations: |g| / |g_load| = "
+            f"{report.residuals[-1] / max(report.load_norm, 1e-300):.3e} > rtol = {opt.rtol:.1e}"
+        )
+
+    def _forcing(self, residuals: list, previous: float, tolerance: float) -> float:
+        """Relative PCG tolerance of the next Newton step (Eisenstat-Walker choice 2, gamma 0.9).
+
+        Tight where Newton converges fast (nearly linear steps), loose where it does not, and never
+        tighter than needed to reach the Newton tolerance.
+        """
+        opt = self.options
+        if len(residuals) < 2:
+            eta = opt.cg_forcing_max
+        else:
+            eta = 0.9 * (residuals[-1] / residuals[-2]) ** 2
+            if 0.9 * previous**2 > 0.1:
+                eta = max(eta, 0.9 * previous**2)
+        eta = max(eta, 0.5 * tolerance / residuals[-1])
+        return min(opt.cg_forcing_max, max(opt.cg_forcing_min, eta))
+
+    def _mean_diagonal(self) -> float:
+        d = self.values.numpy()[self.model.diag_index.numpy()]
+        return float(np.mean(np.abs(np.trace(d, axis1=1, axis2=2))) / 3.0)
+
+    def _line_search(self, x, tf, energy: float, gnorm: float, slope: float):
+        """Backtracking on the energy from step 1; returns (alpha, energy) or None.
+
+        Accepts Armijo decrease, or, when the energy change is at round-off level (near the
+        solution), a trial that still lowers the force residual without raising the energy
+        beyond round-off.
+        """
+        m, opt = self.model, self.options
+        alpha = 1.0
+        roundoff = 1e-13 * max(abs(energy), 1e-30) + 1e-300
+        for _ in range(opt.max_halvings):
+            wp.launch(linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device)
+            trial_energy, valid = self.energy_gradient(self.trial, tf, self.trial_gradient)
+            if valid:
+                if trial_energy <= energy + opt.armijo * alpha * slope:
+                    return alpha, trial_energy
+                if trial_energy <= energy + roundoff and abs(alpha * slope) <= 1e3 * roundoff:
+                    trial_g = math.sqrt(wp.utils.array_inner(self.trial_gradient, self.trial_gradient))
+                    if trial_g < gnorm:
+                        return alpha, trial_energy
+            alpha *= 0.5
+        return None

@@ -1,0 +1,74 @@
+"""Voxel meshes: counts, shared nodes, clamps, outward boundary faces, several structures."""
+
+import numpy as np
+import pytest
+
+from lcewarp.geometry import build_hex_mesh, post_cells, post_structure
+
+
+def test_square_post_counts_and_clamp():
+    mesh = build_hex_mesh([post_structure("square", 30.0, 150.0, 3.0)])
+    assert mesh.element_count == 10 * 10 * 50
+    assert mesh.node_count == 11 * 11 * 51
+    assert mesh.clamped.sum() == 11 * 11
+    assert np.allclose(mesh.rest_positions[mesh.clamped, 2], 0.0)
+    lo, hi = mesh.rest_positions.min(axis=0), mesh.rest_positions.max(axis=0)
+    assert np.allclose(lo, [-15, -15, 0]) and np.allclose(hi, [15, 15, 150])
+    # Boundary quads of a box: 2 (10x10) + 4 (10x50).
+    assert len(mesh.boundary_quads) == 2 * 100 + 4 * 500
+
+
+def _quad_normals(mesh):
+    p = mesh.rest_positions[mesh.boundary_quads]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    centre = p.mean(axis=1)
+    cell_centre = mesh.rest_positions[mesh.hexes[mesh.boundary_element]].mean(axis=1)
+    return n, centre - cell_centre
+
+
+@pytest.mark.parametrize("shape,sides", [("square", 0), ("circle", 0), ("polygon", 5), ("polygon", 3)])
+def test_boundary_faces_point_outward_and_close_the_surface(shape, sides):
+    mesh = build_hex_mesh([post_structure(shape, 30.0, 12.0, 3.0, sides=sides)])
+    n, outward = _quad_normals(mesh)
+    assert np.all(np.einsum("ij,ij->i", n, outward) > 0)
+    # A closed oriented surface has zero total vector area, and every edge is used twice in opposite directions.
+    assert np.allclose(n.sum(axis=0), 0.0, atol=1e-9)
+    q = mesh.boundary_quads
+    edges = np.stack([q, np.roll(q, -1, axis=1)], axis=2).reshape(-1, 2)
+    fwd = {tuple(e) for e in edges}
+    assert len(fwd) == len(edges) and all((b, a) in fwd for a, b in edges)
+    # Divergence theorem: the enclosed volume from the oriented faces equals the voxel volume.
+    p = mesh.rest_positions[q]
+    vol = sum(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, k] - p[:, 0], p[:, k + 1] - p[:, 0])).sum() / 6 for k in (1, 2))
+    assert vol == pytest.approx(mesh.element_count * 27.0, rel=1e-12)
+
+
+def test_circle_and_polygon_cross_sections():
+    circle, _ = post_cells("circle", 30.0, 3.0, 3.0)
+    # Cells whose centre is inside a circle of radius 15 on a 10x10 grid of 3 um cells.
+    c = (np.arange(10) - 4.5) * 3.0
+    expected = (c[:, None] ** 2 + c[None, :] ** 2 < 225.0).sum()
+    assert circle[:, :, 0].sum() == expected
+    tri, _ = post_cells("polygon", 30.0, 3.0, 1.0, sides=3)
+    area_tri = 3 * np.sqrt(3) / 4 * 15.0**2
+    assert tri[:, :, 0].sum() == pytest.approx(area_tri, rel=0.05)
+    with pytest.raises(ValueError, match="sides"):
+        post_cells("polygon", 30.0, 3.0, 3.0, sides=2)
+    with pytest.raises(ValueError, match="too coarse"):
+        post_cells("circle", 3.0, 3.0, 6.0)
+
+
+def test_several_structures_keep_separate_nodes_and_offsets():
+    a = post_structure("square", 6.0, 9.0, 3.0, center=(0.0, 0.0), name="a")
+    b = post_structure("circle", 12.0, 6.0, 3.0, center=(30.0, 0.0), theta=55.0, phi=90.0, name="b")
+    mesh = build_hex_mesh([a, b])
+    assert mesh.structure_count == 2 and mesh.names == ("a", "b")
+    for s in range(2):
+        nodes = slice(mesh.node_offsets[s], mesh.node_offsets[s + 1])
+        elems = slice(mesh.element_offsets[s], mesh.element_offsets[s + 1])
+        assert np.all(mesh.structure_of_node[nodes] == s)
+        assert np.all(mesh.structure_of_element[elems] == s)
+        h = mesh.hexes[elems]
+        assert h.min() >= mesh.node_offsets[s] and h.max() < mesh.node_offsets[s + 1]
+    assert np.allclose(np.linalg.norm(mesh.director, axis=1), 1.0)
+    assert np.allclose(mesh.director[mesh.element_offsets[1]], [0, np.sin(np.radians(55)), np.cos(np.radians(55))])

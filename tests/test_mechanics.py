@@ -1,0 +1,297 @@
+"""Mechanics of the LCE finite elements: derivatives, exact solutions, locking, robustness.
+
+Every expected value here comes from an analytic solution, a finite difference, beam theory or
+an independent FE code (../shared/peers), never from a number this code printed.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from lcewarp.geometry import StructureCells, build_hex_mesh
+from lcewarp.material import Material
+from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
+from lcewarp.model import Model
+from lcewarp.state import State
+
+from mechanics_helpers import body_force_load, post_model, solve, tip_displacement, top_face_load, with_rest_positions
+
+VARIANTS = {
+    "model": Material(),  # Gent + ln^2 J, locking-free mean dilatation
+    "full-integration": Material(locking_free=False),
+    "neo-hookean-quadratic": Material(Im=math.inf, volumetric="quadratic"),
+    "strong-coupling": Material(beta=3.0),
+}
+
+
+def _random_state(model, rng, amplitude=0.3):
+    state = State(model)
+    state.positions.assign(model.mesh.rest_positions + amplitude * rng.standard_normal((model.node_count, 3)))
+    state.set_trans_fraction(rng.uniform(0.0, 1.0, model.node_count))
+    return state
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_forces_and_stiffness_match_finite_differences(device, rng, variant):
+    model = post_model(device, 6.0, 9.0, 3.0, theta=55.0, phi=90.0, material=VARIANTS[variant],
+                       fixed=np.zeros((36, 3)))
+    solver = EquilibriumSolver(model)
+    state = _random_state(model, rng)
+    x0 = state.positions.numpy()
+    energy, valid = solver.energy_gradient(state.positions, state.trans_fraction, solver.gradient)
+    assert valid and np.isfinite(energy)
+    grad = solver.gradient.numpy()
+
+    h = 1e-6
+    probe = wp.zeros_like(state.positions)
+
+    def energy_at(x):
+        probe.assign(x)
+        return solver.energy_gradient(probe, state.trans_fraction)[0]
+
+    fd = np.zeros_like(grad)
+    for i in range(model.node_count):
+        for k in range(3):
+            xp, xm = x0.copy(), x0.copy()
+            xp[i, k] += h
+            xm[i, k] -= h
+            fd[i, k] = (energy_at(xp) - energy_at(xm)) / (2 * h)
+    assert np.abs(fd - grad).max() <= 1e-6 * np.abs(grad).max()
+
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    g_plus, g_minus = wp.zeros_like(probe), wp.zeros_like(probe)
+    products = []
+    for _ in range(3):
+        v = rng.standard_normal(x0.shape)
+        hv = wp.zeros_like(probe)
+        solver.hessian_product(wp.array(v, dtype=wp.vec3d, device=device), hv)
+        probe.assign(x0 + h * v)
+        solver.energy_gradient(probe, state.trans_fraction, g_plus)
+        probe.assign(x0 - h * v)
+        solver.energy_gradient(probe, state.trans_fraction, g_minus)
+        fd_hv = (g_plus.numpy() - g_minus.numpy()) / (2 * h)
+        assert np.abs(fd_hv - hv.numpy()).max() <= 1e-6 * np.abs(hv.numpy()).max()
+        products.append((v, hv.numpy()))
+    (v1, hv1), (v2, hv2) = products[:2]
+    assert np.vdot(v1, hv2) == pytest.approx(np.vdot(v2, hv1), rel=1e-10)
+
+
+def test_energy_is_objective(device, rng):
+    """A rigid rotation of any deformed state leaves the energy unchanged."""
+    model = post_model(device, 6.0, 9.0, 3.0, theta=30.0, phi=20.0, fixed=np.zeros((36, 3)))
+    solver = EquilibriumSolver(model)
+    state = _random_state(model, rng)
+    e0 = solver.energy_gradient(state.positions, state.trans_fraction)[0]
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    rotation = q * np.sign(np.linalg.det(q))
+    state.positions.assign(state.positions.numpy() @ rotation.T + np.array([5.0, -2.0, 1.0]))
+    assert solver.energy_gradient(state.positions, state.trans_fraction)[0] == pytest.approx(e0, rel=1e-12)
+
+
+def test_dark_post_is_stress_free_and_does_not_move(device):
+    model = post_model(device, 6.0, 30.0, 3.0, theta=55.0, phi=90.0)
+    state, solver, report = solve(model, trans_fraction=1.0)
+    energy, _ = solver.energy_gradient(model.rest_positions, state.trans_fraction, solver.gradient)
+    assert abs(energy) < 1e-20
+    assert np.abs(solver.gradient.numpy()).max() < 1e-12
+    assert report.converged and report.newton_iterations == 0
+    assert np.array_equal(state.positions.numpy(), model.mesh.rest_positions)
+
+
+@pytest.mark.parametrize("locking_free", [True, False])
+def test_patch_test_reproduces_uniform_deformation_on_distorted_elements(device, rng, locking_free):
+    """Boundary nodes follow x = F0 X; the interior must land on the same homogeneous field.
+
+    The reference mesh is distorted (interior nodes moved) and the material is activated
+    uniformly with an oblique director: any uniform F is then an exact equilibrium inside.
+    """
+    cells = np.ones((3, 3, 3), dtype=bool)
+    structure = StructureCells(cells, np.zeros(3), 3.0, np.array([0.0, 0.6, 0.8]), clamp="none")
+    mesh = build_hex_mesh([structure])
+    X = mesh.rest_positions.copy()
+    boundary = np.any(np.isclose(X, 0.0) | np.isclose(X, 9.0), axis=1)
+    X[~boundary] += rng.uniform(-0.6, 0.6, size=(int((~boundary).sum()), 3))
+    mesh = with_rest_positions(mesh, X)
+    F0 = np.array([[1.05, 0.02, 0.0], [0.0, 0.97, 0.03], [0.01, 0.0, 1.02]])
+    exact = X @ F0.T
+    start = exact.copy()
+    start[~boundary] += rng.uniform(-0.3, 0.3, size=(int((~boundary).sum()), 3))
+    fixed = np.repeat(boundary[:, None], 3, axis=1)
+    model = Model(mesh, Material(locking_free=locking_free), device=device, fixed=fixed)
+    state, _, report = solve(model, trans_fraction=0.5, positions=start, options=SolverOptions(rtol=1e-10))
+    assert report.converged
+    assert np.abs(state.positions.numpy() - exact).max() < 1e-8
+
+
+def _free_cube_strain(device, director, cis, material):
+    """Green strain of a free cube (3-2-1 supports, no rigid motion) under uniform cis fraction."""
+    cells = np.ones((2, 2, 2), dtype=bool)
+    mesh = build_hex_mesh([StructureCells(cells, np.zeros(3), 3.0, np.asarray(director, float), clamp="none")])
+    X = mesh.rest_positions
+    fixed = np.zeros((mesh.node_count, 3))
+    corner = lambda p: int(np.argmin(np.linalg.norm(X - np.asarray(p), axis=1)))  # noqa: E731
+    fixed[corner([0, 0, 0])] = 1
+    fixed[corner([6, 0, 0]), 1:] = 1
+    fixed[corner([0, 6, 0]), 2] = 1
+    model = Model(mesh, material, device=device, fixed=fixed)
+    state, _, report = solve(model, trans_fraction=1.0 - cis, options=SolverOptions(rtol=1e-10))
+    assert report.converged
+    x = state.positions.numpy()
+    A = np.hstack([X, np.ones((len(X), 1))])
+    coef, residual, *_ = np.linalg.lstsq(A, x, rcond=None)
+    F = coef[:3].T
+    assert np.abs(A @ coef - x).max() < 1e-9  # the deformation is homogeneous
+    return 0.5 * (F.T @ F - np.eye(3)), np.linalg.det(F)
+
+
+@pytest.mark.parametrize("theta,phi", [(0.0, 0.0), (55.0, 90.0), (90.0, 0.0)])
+def test_free_activated_cube_contracts_along_director(device, theta, phi):
+    material = Material()
+    cis = 0.05
+    d = np.array([np.sin(np.radians(theta)) * np.cos(np.radians(phi)),
+                  np.sin(np.radians(theta)) * np.sin(np.radians(phi)), np.cos(np.radians(theta))])
+    E, J = _free_cube_strain(device, d, cis, material)
+    Q = 1.5 * np.outer(d, d) - 0.5 * np.eye(3)
+    expected = -(material.alpha * material.beta * cis / (2 * material.mu)) * Q
+    assert np.abs(E - expected).max() < 0.02 * np.abs(expected).max()
+    along = d @ E @ d
+    perpendicular = np.linalg.svd(np.eye(3) - np.outer(d, d))[0][:, :2]
+    across = [p @ E @ p for p in perpendicular.T]
+    assert along < 0  # loss of order contracts along the director
+    assert all(a > 0 for a in across) and np.allclose(across, -along / 2, rtol=0.02)
+    assert abs(J - 1) < 1e-3 * abs(along)  # nearly volume preserving
+
+
+def _cantilever_tip(device, voxel, load=0.05, material=None):
+    model = post_model(device, 30.0, 150.0, voxel)
+    model = Model(model.mesh, material or Material(), device=device, external_force=top_face_load(model.mesh, [load, 0, 0]))
+    state, _, report = solve(model)
+    assert report.converged
+    return tip_displacement(model, state)[0]
+
+
+def test_cantilever_converges_without_locking(device):
+    """Tip load on the 30x30x150 um post: refinement 6, 3, 1.5 um converges monotonically, the
+    3 um value is within 2% of the Richardson extrapolation, which is within 5% of Timoshenko's beam.
+
+    The fully clamped base has edge singularities (stress ~ r^(lambda - 1), lambda ~ 0.6-0.7), so
+    the tip displacement converges at an order between 1 and 2, not the smooth-problem 2. A locking
+    element fails the 5% (plain full integration is checked to be >5% too stiff at 3 um).
+    """
+    load = 0.05  # uN, small: linear regime
+    tips = [_cantilever_tip(device, v, load) for v in (6.0, 3.0, 1.5)]
+    order = math.log2((tips[1] - tips[0]) / (tips[2] - tips[1]))
+    extrapolated = tips[2] + (tips[2] - tips[1]) / (2**order - 1)
+    m = Material()
+    E, nu, a, L = m.youngs_modulus, m.poisson_ratio, 30.0, 150.0
+    shear_factor = 10 * (1 + nu) / (12 + 11 * nu)  # square section (Cowper)
+    timoshenko = load * L**3 / (3 * E * a**4 / 12) + load * L / (shear_factor * m.mu * a * a)
+    assert tips[0] < tips[1] < tips[2]
+    assert 1.0 < order < 2.5
+    assert abs(tips[1] - extrapolated) < 0.02 * extrapolated
+    assert abs(extrapolated - timoshenko) < 0.05 * timoshenko
+    locked = _cantilever_tip(device, 3.0, load, Material(locking_free=False))
+    assert locked < 0.95 * extrapolated
+
+
+def test_post_bends_toward_its_activated_face(device):
+    model = post_model(device, 12.0, 60.0, 3.0)
+    x = model.mesh.rest_positions[:, 0]
+    trans = np.where(x > 6.0 - 3.0 - 1e-9, 0.5, 1.0)  # cis layer one voxel deep on the +x face
+    state, _, report = solve(model, trans_fraction=trans)
+    tip = tip_displacement(model, state)
+    assert report.converged
+    assert tip[0] > 0.5 and abs(tip[1]) < 1e-6 * abs(tip[0])
+    assert tip[2] < 0  # the activated side shortens
+
+
+def test_oblique_director_shears_the_post(device):
+    """Uniform activation with d tilted into yz (theta 55) gives a uniform shear strain
+    E_yz = -(c n_c / 2 mu) (3/2) sin(theta) cos(theta): the post tilts towards -y."""
+    model = post_model(device, 12.0, 60.0, 3.0, theta=55.0, phi=90.0)
+    cis = 0.1
+    state, _, report = solve(model, trans_fraction=1 - cis)
+    tip = tip_displacement(model, state)
+    m = Material()
+    shear = -(m.alpha * cis / (2 * m.mu)) * 1.5 * math.sin(math.radians(55)) * math.cos(math.radians(55))
+    tilt_free = 2 * shear * 60.0  # top displacement of a freely shearing block of height 60 um
+    assert report.converged
+    assert abs(tip[0]) < 1e-6 * abs(tip[1])
+    assert tip[1] < 0 and 0.5 * abs(tilt_free) < abs(tip[1]) < 1.05 * abs(tilt_free)
+
+
+def test_strong_activation_converges_without_inversion(device):
+    """beta = 3, n_c = 1 in a two-voxel layer: ~26% contraction, large bending."""
+    model = post_model(device, 12.0, 60.0, 3.0, material=Material(beta=3.0))
+    x = model.mesh.rest_positions[:, 0]
+    trans = np.where(x > 6.0 - 6.0 + 1e-9, 0.0, 1.0)
+    state, solver, report = solve(model, trans_fraction=trans)
+    assert report.converged and report.relative_residual <= 1e-6
+    assert solver.min_jacobian(state.positions) > 0.0
+    assert np.all(np.isfinite(state.positions.numpy()))
+    tip = tip_displacement(model, state)
+    assert tip[0] > 10.0
+    energies = np.array(report.energies)
+    assert np.all(np.diff(energies) <= 1e-12 * np.abs(energies).max())
+
+
+def test_failed_solve_raises_and_keeps_the_state(device):
+    model = post_model(device, 12.0, 60.0, 3.0, material=Material(beta=3.0))
+    state = State(model, trans_fraction=0.0)
+    before = state.positions.numpy().copy()
+    solver = EquilibriumSolver(model, SolverOptions(max_newton=1))
+    with pytest.raises(EquilibriumError, match="no convergence in 1 Newton"):
+        solver.solve(state)
+    assert np.array_equal(state.positions.numpy(), before)
+
+
+PEER_N4_TIP = 4.9124  # um, every peer in ../shared/peers/README.md
+PEER_N10_TIP = 15.2246
+
+
+def _peer_model(device, n, locking_free):
+    voxel = 3.0
+    b = 3.4e7 * 10 / n * 1e-12  # N/m^3 -> uN/um^3
+    material = Material(Im=math.inf, volumetric="quadratic", alpha_ratio=0.0, locking_free=locking_free)
+    model = post_model(device, n * voxel, 5 * n * voxel, voxel, material=material)
+    return Model(model.mesh, material, device=device, external_force=body_force_load(model.mesh, voxel, [b, 0, 0]))
+
+
+@pytest.mark.parametrize("n,expected", [(4, PEER_N4_TIP), (10, PEER_N10_TIP)])
+def test_plain_integration_matches_peer_fe_codes(device, n, expected):
+    model = _peer_model(device, n, locking_free=False)
+    state, _, report = solve(model)
+    assert report.converged
+    assert tip_displacement(model, state)[0] == pytest.approx(expected, rel=1e-3)
+
+
+def test_locking_free_default_is_well_above_the_locked_peers(device):
+    model = _peer_model(device, 10, locking_free=True)
+    state, _, _ = solve(model)
+    assert tip_displacement(model, state)[0] > 1.05 * PEER_N10_TIP
+
+
+@pytest.mark.slow
+def test_locking_free_peer_problem_converges_under_refinement(device):
+    """n = 10, 20, 40: the n = 10 tip is within 2% of the extrapolated value (GPU-sized)."""
+    tips = []
+    for n in (10, 20, 40):
+        model = _peer_model(device, n, locking_free=True)
+        state, _, _ = solve(model)
+        tips.append(tip_displacement(model, state)[0])
+    order = math.log2((tips[1] - tips[0]) / (tips[2] - tips[1]))
+    extrapolated = tips[2] + (tips[2] - tips[1]) / (2**order - 1)
+    assert abs(tips[0] - extrapolated) < 0.02 * extrapolated
+
+
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
+def test_cpu_and_cuda_agree():
+    results = []
+    for device in ("cpu", "cuda:0"):
+        model = post_model(device, 12.0, 60.0, 3.0, theta=55.0, phi=90.0)
+        x = model.mesh.rest_positions[:, 0]
+        state, _, _ = solve(model, trans_fraction=np.where(x > 3.0, 0.3, 1.0), options=SolverOptions(rtol=1e-9))
+        results.append(state.positions.numpy())
+    assert np.abs(results[0] - results[1]).max() < 1e-6
