@@ -103,13 +103,13 @@ def pcg_start(
 def pcg_set_tolerance(
     rz: wp.array(dtype=wp.float64),
     rr: wp.array(dtype=wp.float64),
-    rel_tol: wp.float64,
+    rel_tol: wp.array(dtype=wp.float64),
     max_iter: int,
     tol2: wp.array(dtype=wp.float64),
     counters: wp.array(dtype=wp.int32),
 ):
-    """tol2 = (rel_tol |r0|)^2; counters = [continue, iterations, negative curvature, max_iter]."""
-    tol2[0] = rel_tol * rel_tol * rr[0]
+    """tol2 = (rel_tol[0] |r0|)^2 (a device scalar, so a captured graph can be replayed with new tolerances); counters = [continue, iterations, negative curvature, max_iter]."""
+    tol2[0] = rel_tol[0] * rel_tol[0] * rr[0]
     counters[1] = 0
     counters[2] = 0
     counters[3] = max_iter

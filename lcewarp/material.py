@@ -10,6 +10,21 @@ from lcewarp.kernels.hyperelastic import MaterialParams
 import warp as wp
 
 VOLUMETRIC_LAWS = {"log": 0, "quadratic": 1}
+GAS_CONSTANT = 8.314462618  # J/(mol K)
+REFERENCE_TEMPERATURE = 60.0  # degC, where tau = the reference tau
+# Measured cis half-lives in the LCE (SPEC): (temperature degC, half-life s).
+CIS_HALF_LIVES = ((60.0, 40.0), (65.0, 34.0), (85.0, 17.0), (105.0, 6.0))
+
+
+def arrhenius_activation_energy() -> float:
+    """Activation energy Ea (J/mol) of cis-to-trans relaxation: least-squares fit of
+    ln t_half = c + Ea / (R T) to the measured half-lives."""
+    import numpy as np
+
+    t = np.array([c + 273.15 for c, _ in CIS_HALF_LIVES])
+    y = np.log([h for _, h in CIS_HALF_LIVES])
+    slope = np.polyfit(1.0 / t, y, 1)[0]
+    return float(slope * GAS_CONSTANT)
 
 
 @dataclass(frozen=True)
@@ -22,6 +37,12 @@ class Material:
     used by common FE codes). locking_free: evaluate the volumetric energy on each element's mean
     dilatation (True, the default) instead of at every Gauss point (False: plain full integration,
     which locks in bending at kappa/mu ~ 49).
+
+    Photochemistry: beer_length l_B, um (5): attenuation length of fresh (all-trans) material;
+    tau: cis-to-trans thermal relaxation time, s (120, the FE study's calibration), or
+    "arrhenius": tau(T) = tau_reference * exp(Ea/R (1/T - 1/T_60C)) with Ea fitted to the measured
+    cis half-lives (see :func:`arrhenius_activation_energy`); gamma: Gamma, s^2/kg (1e-5), the
+    excitation rate per W/m^2 (Gamma I is in 1/s).
     """
 
     kappa: float = 28.0
@@ -31,6 +52,9 @@ class Material:
     beta: float = 1.0
     volumetric: str = "log"
     locking_free: bool = True
+    beer_length: float = 5.0
+    tau: float | str = 120.0
+    gamma: float = 1.0e-5
 
     def __post_init__(self):
         checks = {
@@ -44,6 +68,15 @@ class Material:
             value = getattr(self, name)
             if not ok or not (math.isfinite(value) or (name == "Im" and value == math.inf)):
                 raise ValueError(f"material.{name} = {value!r} is out of range (kappa, mu > 0; Im > 3; alpha_ratio, beta >= 0)")
+        if not (math.isfinite(self.beer_length) and self.beer_length > 0):
+            raise ValueError(f"material.beer_length = {self.beer_length!r} um must be positive and finite")
+        if not (math.isfinite(self.gamma) and self.gamma > 0):
+            raise ValueError(f"material.gamma = {self.gamma!r} s^2/kg must be positive and finite")
+        if isinstance(self.tau, str):
+            if self.tau != "arrhenius":
+                raise ValueError(f"material.tau must be a time in s (> 0) or 'arrhenius', got {self.tau!r}")
+        elif not (self.tau > 0 and not math.isnan(self.tau)):
+            raise ValueError(f"material.tau = {self.tau!r} s must be > 0 (use math.inf for no relaxation) or 'arrhenius'")
         if self.volumetric not in VOLUMETRIC_LAWS:
             raise ValueError(f"material.volumetric must be one of {sorted(VOLUMETRIC_LAWS)}, got {self.volumetric!r}")
 
@@ -60,6 +93,19 @@ class Material:
     @property
     def poisson_ratio(self) -> float:
         return (3 * self.kappa - 2 * self.mu) / (2 * (3 * self.kappa + self.mu))
+
+    @property
+    def excitation_per_intensity(self) -> float:
+        """Gamma I per unit intensity, 1/s per mW/cm^2 (1 mW/cm^2 = 10 W/m^2): 1e-4 by default."""
+        return self.gamma * 10.0
+
+    def relaxation_time(self, temperature: float = REFERENCE_TEMPERATURE, tau_reference: float = 120.0) -> float:
+        """Cis-to-trans relaxation time tau (s) at ``temperature`` (degC)."""
+        if self.tau == "arrhenius":
+            ea = arrhenius_activation_energy()
+            t, t0 = temperature + 273.15, REFERENCE_TEMPERATURE + 273.15
+            return tau_reference * math.exp(ea / GAS_CONSTANT * (1.0 / t - 1.0 / t0))
+        return float(self.tau)
 
     def kernel_params(self) -> MaterialParams:
         p = MaterialParams()

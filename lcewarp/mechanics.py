@@ -100,7 +100,10 @@ class EquilibriumSolver:
             scalar = lambda: wp.zeros(1, dtype=wp.float64)  # noqa: E731
             self.rz, self.rz_new, self.rr, self.pq, self.tol2 = scalar(), scalar(), scalar(), scalar(), scalar()
             self.counters = wp.zeros(4, dtype=wp.int32)
+            self.cg_rel_tol = scalar()
             self.energy_sum = scalar()
+        self._use_graph = wp.get_device(model.device).is_cuda
+        self._pcg_graph = None
         force_unit = model.material.mu * float(np.max(model.mesh.voxel_sizes)) ** 2
         # Below this |g| (uN) the configuration is an equilibrium whatever the load (round-off floor).
         self.absolute_tolerance = 1e-11 * force_unit * math.sqrt(max(model.free_dof_count, 1))
@@ -204,10 +207,29 @@ class EquilibriumSolver:
     def solve_linear(self, rhs, rel_tol: float) -> tuple[int, bool]:
         """Approximately solve P (H + shift) d = rhs into ``self.direction`` by block-Jacobi PCG.
 
-        Returns (iterations, negative_curvature). On non-positive curvature at the first
-        iteration the direction is the preconditioned right-hand side M^-1 rhs.
+        ``rhs`` must be ``self.rhs`` (the captured graph reads that buffer). Returns
+        (iterations, negative_curvature). On non-positive curvature at the first iteration the
+        direction is the preconditioned right-hand side M^-1 rhs. On CUDA the whole PCG loop is one
+        CUDA graph with a device-side while node: no host round trip per iteration.
         """
+        assert rhs is self.rhs
+        self.cg_rel_tol.fill_(float(rel_tol))
+        if self._use_graph:
+            if self._pcg_graph is None:
+                with wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
+                    self._pcg_loop()
+                self._pcg_graph = capture.graph
+            wp.capture_launch(self._pcg_graph)
+        else:
+            self._pcg_loop()
+        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
+        if negative and iterations == 0:
+            wp.copy(self.direction, self.cg_p)  # p = z0 = M^-1 rhs
+        return iterations, bool(negative)
+
+    def _pcg_loop(self) -> None:
         m = self.model
+        rhs = self.rhs
         wp.launch(
             linalg.pcg_start,
             dim=m.node_count,
@@ -220,15 +242,11 @@ class EquilibriumSolver:
         wp.launch(
             linalg.pcg_set_tolerance,
             dim=1,
-            inputs=[self.rz, self.rr, float(rel_tol), int(self.options.cg_max_iter)],
+            inputs=[self.rz, self.rr, self.cg_rel_tol, int(self.options.cg_max_iter)],
             outputs=[self.tol2, self.counters],
             device=m.device,
         )
         wp.capture_while(self.counters, self._pcg_iteration)
-        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
-        if negative and iterations == 0:
-            wp.copy(self.direction, self.cg_p)  # p = z0 = M^-1 rhs
-        return iterations, bool(negative)
 
     # ---- Newton ---------------------------------------------------------------------------
     def load_norm(self, trans_fraction) -> float:

@@ -13,25 +13,7 @@ import warp as wp
 from lcewarp.device import init_warp, resolve_device
 from lcewarp.geometry.voxel import HexMesh
 from lcewarp.material import Material
-
-
-def block_sparsity(hexes: np.ndarray, node_count: int):
-    """CSR pattern of 3x3 blocks coupling nodes that share an element.
-
-    Returns row_offsets (N+1,), columns (nnzb,), element_blocks (E, 64) with the block index of
-    (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
-    """
-    E = len(hexes)
-    rows = np.repeat(hexes, 8, axis=1).reshape(-1).astype(np.int64)
-    cols = np.tile(hexes, (1, 8)).reshape(-1).astype(np.int64)
-    keys = rows * node_count + cols
-    unique_keys, inverse = np.unique(keys, return_inverse=True)
-    block_rows = unique_keys // node_count
-    columns = (unique_keys % node_count).astype(np.int32)
-    row_offsets = np.searchsorted(block_rows, np.arange(node_count + 1)).astype(np.int32)
-    diag_keys = np.arange(node_count, dtype=np.int64) * (node_count + 1)
-    diag_index = np.searchsorted(unique_keys, diag_keys).astype(np.int32)
-    return row_offsets, columns, inverse.reshape(E, 64).astype(np.int32), diag_index
+from lcewarp.topology import block_sparsity, boundary_triangles, face_neighbors, node_elements
 
 
 class Model:
@@ -67,11 +49,20 @@ class Model:
             self.external_force = None
             if external_force is not None:
                 self.external_force = wp.array(np.asarray(external_force, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d)
-            row_offsets, columns, element_blocks, diag_index = block_sparsity(mesh.hexes, n)
+            row_offsets, columns, element_blocks, diag_index = block_sparsity(mesh)
             self.row_offsets = wp.array(row_offsets, dtype=wp.int32)
             self.columns = wp.array(columns, dtype=wp.int32)
             self.element_blocks = wp.array(element_blocks, dtype=wp.int32)
             self.diag_index = wp.array(diag_index, dtype=wp.int32)
+            # Optics topology: ray marching from hex to hex and from surfaces into the BVH.
+            self.face_neighbors = wp.array(face_neighbors(mesh), dtype=wp.int32)
+            ne_offsets, ne_elements, ne_corners = node_elements(mesh)
+            self.node_element_offsets = wp.array(ne_offsets, dtype=wp.int32)
+            self.node_elements = wp.array(ne_elements, dtype=wp.int32)
+            self.node_element_corner = wp.array(ne_corners, dtype=wp.int32)
+            triangles, triangle_element = boundary_triangles(mesh)
+            self.boundary_triangles = wp.array(triangles.reshape(-1), dtype=wp.int32)
+            self.triangle_element = wp.array(triangle_element, dtype=wp.int32)
         self.material_params = self.material.kernel_params()
 
     @property

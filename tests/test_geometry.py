@@ -72,3 +72,20 @@ def test_several_structures_keep_separate_nodes_and_offsets():
         assert h.min() >= mesh.node_offsets[s] and h.max() < mesh.node_offsets[s + 1]
     assert np.allclose(np.linalg.norm(mesh.director, axis=1), 1.0)
     assert np.allclose(mesh.director[mesh.element_offsets[1]], [0, np.sin(np.radians(55)), np.cos(np.radians(55))])
+
+
+def test_topology_tables_of_several_structures_match_a_direct_build():
+    from lcewarp.topology import _block_sparsity, _face_neighbors, _node_elements, block_sparsity, face_neighbors, node_elements
+
+    mesh = build_hex_mesh([post_structure("square", 6.0, 9.0, 3.0, center=(0, 0)),
+                           post_structure("circle", 12.0, 6.0, 3.0, center=(30, 0)),
+                           post_structure("square", 6.0, 9.0, 3.0, center=(60, 0))])
+    n = mesh.node_count
+    for got, want in zip(block_sparsity(mesh), _block_sparsity(mesh.hexes, n)):
+        assert np.array_equal(got, want)
+    direct = _face_neighbors(mesh.hexes, n)
+    assert np.array_equal(face_neighbors(mesh), direct)
+    # Boundary faces are exactly the faces without a neighbour.
+    assert (direct < 0).sum() == len(mesh.boundary_quads)
+    for got, want in zip(node_elements(mesh), _node_elements(mesh.hexes, n)):
+        assert np.array_equal(got, want)

@@ -1,0 +1,167 @@
+"""Light sources and light transport through the deformed structures.
+
+A :class:`DirectionalLight` is an ideal distant source: a propagation direction, an intensity
+(mW/cm^2) and an on/off schedule. :class:`LightTransport` computes, every step, the intensity
+reaching each node through the current shape and chemistry (kernels/optics.py), with a Warp BVH
+over the boundary of every structure so that posts shadow each other and themselves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from lcewarp.kernels import optics
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """direction: propagation direction (from the source into the scene), normalized here;
+    intensity: mW/cm^2 (> 0); on: on-intervals [(start, end), ...] in s, None = always on."""
+
+    direction: tuple
+    intensity: float
+    on: tuple | None = None
+    name: str = "light"
+
+    def __post_init__(self):
+        d = np.asarray(self.direction, dtype=np.float64)
+        norm = float(np.linalg.norm(d))
+        if d.shape != (3,) or not np.isfinite(norm) or norm == 0.0:
+            raise ValueError(f"light {self.name!r}: direction must be a non-zero finite 3-vector, got {self.direction!r}")
+        if d[2] / norm > 1e-12:
+            raise ValueError(
+                f"light {self.name!r}: direction {self.direction!r} travels upwards (+z): light from below the "
+                "substrate plane cannot reach the posts; use a direction with z <= 0"
+            )
+        if not (math.isfinite(self.intensity) and self.intensity >= 0):
+            raise ValueError(f"light {self.name!r}: intensity must be >= 0 mW/cm^2, got {self.intensity!r}")
+        object.__setattr__(self, "direction", tuple(float(v) for v in d / norm))
+        if self.on is not None:
+            intervals = tuple((float(a), float(b)) for a, b in self.on)
+            for a, b in intervals:
+                if not (math.isfinite(a) and b > a):
+                    raise ValueError(f"light {self.name!r}: on-interval ({a}, {b}) must have start < end (s)")
+            if any(intervals[k][1] > intervals[k + 1][0] for k in range(len(intervals) - 1)):
+                raise ValueError(f"light {self.name!r}: on-intervals must be sorted and must not overlap")
+            object.__setattr__(self, "on", intervals)
+
+    @property
+    def toward_light(self) -> np.ndarray:
+        return -np.asarray(self.direction)
+
+    def is_on(self, t: float) -> bool:
+        """Whether the light is on at time t (s); intervals are half-open [start, end)."""
+        return self.on is None or any(a <= t < b for a, b in self.on)
+
+    def breakpoints(self) -> list[float]:
+        """Times (s) where the light switches."""
+        return [] if self.on is None else sorted({x for ab in self.on for x in ab})
+
+
+def lamp_pair(direction, intensity: float, half_angle: float = 1.0, on=None, name: str = "lamp") -> list[DirectionalLight]:
+    """A finite lamp approximated by two ideal sources at +-half_angle (deg) about `direction`,
+    rotated about the vertical; each carries half the lamp's intensity (mW/cm^2)."""
+    d = np.asarray(direction, dtype=np.float64)
+    out = []
+    for sign in (-1.0, 1.0):
+        a = np.radians(sign * half_angle)
+        rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        out.append(DirectionalLight(tuple(rot @ d), intensity / 2.0, on, name=f"{name}{'-+'[sign > 0]}"))
+    return out
+
+
+class LightTransport:
+    """Intensity (mW/cm^2) at every node from every light, through the deformed mesh.
+
+    shadowing: build the BVH over the boundary of all structures, so light that leaves
+    material and strikes material again (another post, or the same structure deformed into a
+    non-convex shape) is followed; without it a ray ends where it leaves its structure.
+    photobleaching: attenuation from the current trans fraction (True) or frozen at the fresh
+    value 1/l_B (False). max_optical_depth: rays stop beyond this depth (exp(-40) ~ 4e-18).
+    """
+
+    def __init__(self, model, lights, shadowing: bool = True, photobleaching: bool = True, max_optical_depth: float = 40.0):
+        self.model = model
+        self.lights = list(lights)
+        self.shadowing = shadowing
+        self.photobleaching = photobleaching
+        self.max_optical_depth = max_optical_depth
+        n, e = model.node_count, model.element_count
+        with wp.ScopedDevice(model.device):
+            self.attenuation = wp.zeros(e, dtype=wp.float64)
+            self.optical_depth = [wp.zeros(n, dtype=wp.float64) for _ in self.lights]
+            self.path_steps = wp.zeros(n, dtype=wp.int32)
+            self.bvh = None
+            if shadowing:
+                self.points = wp.zeros(n, dtype=wp.vec3)
+                wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
+                self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles)
+        # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
+        self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
+        self._fresh = [False] * len(self.lights)
+        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0}
+
+    def invalidate(self) -> None:
+        """The shape or the chemistry changed: optical depths must be recomputed when next needed."""
+        self._fresh = [False] * len(self.lights)
+
+    def _prepare(self, state) -> None:
+        m = self.model
+        wp.launch(
+            optics.element_attenuation,
+            dim=m.element_count,
+            inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, int(self.photobleaching)],
+            outputs=[self.attenuation],
+            device=m.device,
+        )
+        self.kernel_launches["attenuation"] += 1
+        if self.bvh is not None:
+            wp.launch(optics.boundary_points_f32, dim=m.node_count, inputs=[state.positions], outputs=[self.points], device=m.device)
+            self.bvh.refit()
+            self.kernel_launches["refit"] += 1
+
+    def optical_depths(self, state, which) -> None:
+        """Recompute the optical depth of the lights with indices in `which` if stale."""
+        stale = [k for k in which if not self._fresh[k]]
+        if not stale:
+            return
+        m = self.model
+        self._prepare(state)
+        for k in stale:
+            wp.launch(
+                optics.march_optical_depth,
+                dim=m.node_count,
+                inputs=[
+                    state.positions, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
+                    m.node_element_corner, self.attenuation, self.bvh.id if self.bvh is not None else 0,
+                    int(self.bvh is not None), m.triangle_element, wp.vec3d(*self.lights[k].toward_light),
+                    float(self.max_optical_depth), float(self.offset),
+                ],
+                outputs=[self.optical_depth[k], self.path_steps],
+                device=m.device,
+            )
+            self.kernel_launches["march"] += 1
+            self._fresh[k] = True
+
+    def lights_on(self, t: float) -> list[int]:
+        return [k for k, light in enumerate(self.lights) if light.is_on(t) and light.intensity > 0]
+
+    def update(self, state, t: float) -> list[int]:
+        """state.intensity = sum over lights on at t of I0 exp(-tau); returns the lights used."""
+        on = self.lights_on(t)
+        state.intensity.zero_()
+        if on:
+            self.optical_depths(state, on)
+            for k in on:
+                wp.launch(
+                    optics.accumulate_intensity,
+                    dim=self.model.node_count,
+                    inputs=[self.optical_depth[k], float(self.lights[k].intensity)],
+                    outputs=[state.intensity],
+                    device=self.model.device,
+                )
+        return on

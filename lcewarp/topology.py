@@ -1,0 +1,105 @@
+"""Mesh topology tables built once per model (numpy): face neighbours, node-to-element lists,
+stiffness sparsity. Structures share no nodes, so every table is computed per structure and
+offset; identical structures (the posts of an array) are computed once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lcewarp.geometry.voxel import HEX_FACES, HexMesh
+
+
+def per_structure(mesh: HexMesh, build):
+    """[(structure index, node offset, element offset, build(local_hexes, node_count))] with one
+    call of ``build`` per distinct structure topology."""
+    cache: dict = {}
+    out = []
+    for s in range(mesh.structure_count):
+        n0, n1 = int(mesh.node_offsets[s]), int(mesh.node_offsets[s + 1])
+        e0, e1 = int(mesh.element_offsets[s]), int(mesh.element_offsets[s + 1])
+        local = mesh.hexes[e0:e1] - n0
+        key = (n1 - n0, local.shape, hash(local.tobytes()))
+        if key not in cache:
+            cache[key] = build(local, n1 - n0)
+        out.append((s, n0, e0, cache[key]))
+    return out
+
+
+def _face_neighbors(hexes: np.ndarray, node_count: int) -> np.ndarray:
+    """(E, 6) index of the hex across each face (order of HEX_FACES), -1 on the boundary."""
+    E = len(hexes)
+    faces = np.sort(hexes[:, HEX_FACES].reshape(E * 6, 4), axis=1).astype(np.int64)
+    keys = ((faces[:, 0] * node_count + faces[:, 1]) * node_count + faces[:, 2]) * node_count + faces[:, 3]
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    neighbors = np.full(E * 6, -1, dtype=np.int64)
+    same = np.nonzero(sorted_keys[1:] == sorted_keys[:-1])[0]
+    a, b = order[same], order[same + 1]
+    neighbors[a] = b // 6
+    neighbors[b] = a // 6
+    return neighbors.reshape(E, 6)
+
+
+def face_neighbors(mesh: HexMesh) -> np.ndarray:
+    out = np.empty((mesh.element_count, 6), dtype=np.int32)
+    for s, n0, e0, local in per_structure(mesh, _face_neighbors):
+        out[e0 : e0 + len(local)] = np.where(local >= 0, local + e0, -1)
+    return out
+
+
+def _node_elements(hexes: np.ndarray, node_count: int):
+    flat_nodes = hexes.reshape(-1)
+    order = np.argsort(flat_nodes, kind="stable")
+    offsets = np.searchsorted(flat_nodes[order], np.arange(node_count + 1))
+    return offsets, order // 8, order % 8
+
+
+def node_elements(mesh: HexMesh):
+    """CSR of the hexes around each node: offsets (N+1,), elements, local corner index; int32."""
+    offsets, elements, corners = [np.zeros(1, dtype=np.int64)], [], []
+    total = 0
+    for s, n0, e0, (off, el, co) in per_structure(mesh, _node_elements):
+        offsets.append(off[1:] + total)
+        elements.append(el + e0)
+        corners.append(co)
+        total += len(el)
+    return (
+        np.concatenate(offsets).astype(np.int32),
+        np.concatenate(elements).astype(np.int32),
+        np.concatenate(corners).astype(np.int32),
+    )
+
+
+def _block_sparsity(hexes: np.ndarray, node_count: int):
+    E = len(hexes)
+    rows = np.repeat(hexes, 8, axis=1).reshape(-1).astype(np.int64)
+    cols = np.tile(hexes, (1, 8)).reshape(-1).astype(np.int64)
+    unique_keys, inverse = np.unique(rows * node_count + cols, return_inverse=True)
+    columns = unique_keys % node_count
+    row_offsets = np.searchsorted(unique_keys // node_count, np.arange(node_count + 1))
+    diag_index = np.searchsorted(unique_keys, np.arange(node_count, dtype=np.int64) * (node_count + 1))
+    return row_offsets, columns, inverse.reshape(E, 64), diag_index
+
+
+def block_sparsity(mesh: HexMesh):
+    """CSR pattern of 3x3 blocks coupling nodes that share an element (block diagonal by structure).
+
+    Returns row_offsets (N+1,), columns (nnzb,), element_blocks (E, 64) with the block index of
+    (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
+    """
+    parts, block_offset = [], 0
+    for s, n0, e0, (ro, cols, eb, di) in per_structure(mesh, _block_sparsity):
+        parts.append((ro[:-1] + block_offset, cols + n0, eb + block_offset, di + block_offset))
+        block_offset += len(cols)
+    row_offsets = np.concatenate([p[0] for p in parts] + [np.array([block_offset])])
+    columns, element_blocks, diag_index = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
+    return tuple(a.astype(np.int32) for a in (row_offsets, columns, element_blocks, diag_index))
+
+
+def boundary_triangles(mesh: HexMesh):
+    """Boundary quads split along their 0-2 diagonal (outward, as the quads): (2B, 3) node
+    indices and the owning hex of each triangle (2B,). The split matches the optics kernels."""
+    q = mesh.boundary_quads
+    tris = np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=1).reshape(-1, 3)
+    return tris.astype(np.int32), np.repeat(mesh.boundary_element, 2).astype(np.int32)

@@ -1,0 +1,275 @@
+"""Light transport and photochemistry against exact solutions, balances and invariances."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
+from lcewarp.light import DirectionalLight, LightTransport, lamp_pair
+from lcewarp.material import CIS_HALF_LIVES, Material
+from lcewarp.model import Model
+from lcewarp.observables import TopFaces
+from lcewarp.simulation import Simulation
+from lcewarp.state import State
+
+L_B = 5.0  # um, SPEC Beer length
+
+
+def post(device, size=30.0, height=30.0, voxel=3.0, centers=((0.0, 0.0),), **kw):
+    mesh = build_hex_mesh([post_structure("square", size, height, voxel, center=c, name=f"p{k}", **kw)
+                           for k, c in enumerate(centers)])
+    return Model(mesh, device=device)
+
+
+def depth_for(model, direction, state=None, shadowing=True, photobleaching=True):
+    state = state or State(model)
+    lt = LightTransport(model, [DirectionalLight(direction, 1.0)], shadowing=shadowing, photobleaching=photobleaching)
+    lt.optical_depths(state, [0])
+    return lt.optical_depth[0].numpy()
+
+
+@pytest.mark.parametrize("direction", [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, -1.0), (-1.0, 0.0, 0.0)])
+def test_fresh_material_attenuates_as_beer_lambert(device, direction):
+    """n_t = 1 everywhere: I/I0 = exp(-s/l_B), s the straight path to the surface towards the light.
+    Axial light runs along element edges and the oblique one through edges: both exact."""
+    model = post(device, height=60.0)
+    X = model.mesh.rest_positions
+    w = -np.asarray(direction) / np.linalg.norm(direction)
+    # Path length to leave the box [-15, 15]^2 x [0, 60] along w.
+    bounds_hi = np.array([15.0, 15.0, 60.0])
+    with np.errstate(divide="ignore"):
+        s = np.min(np.where(w > 0, (bounds_hi - X) / np.where(w > 0, w, 1), np.inf), axis=1)
+    intensity = np.exp(-depth_for(model, direction))
+    expected = np.exp(-s / L_B)
+    assert np.all(np.isfinite(intensity))
+    significant = expected >= 0.01
+    assert np.abs(intensity - expected)[significant].max() < 1e-9
+
+
+def test_frozen_attenuation_ignores_bleaching(device):
+    model = post(device)
+    state = State(model, trans_fraction=0.3)
+    frozen = depth_for(model, (-1.0, 0.0, 0.0), state, photobleaching=False)
+    bleached = depth_for(model, (-1.0, 0.0, 0.0), state)
+    X = model.mesh.rest_positions
+    assert np.allclose(frozen, (15 - X[:, 0]) / L_B, atol=1e-9)
+    assert np.allclose(bleached, 0.3 * (15 - X[:, 0]) / L_B, atol=1e-9)
+
+
+def _power_balance_error(device, voxel):
+    """|incident - absorbed - transmitted| / incident for a 30 um post lit on its +x face."""
+    model = post(device, height=6.0, voxel=voxel)
+    mesh = model.mesh
+    I = np.exp(-depth_for(model, (-1.0, 0.0, 0.0)))  # I0 = 1
+    X = mesh.rest_positions
+    # Absorbed: integral of lambda I over the volume, I trilinear, 2x2x2 Gauss (exact for it).
+    g = np.array([-1, 1]) / math.sqrt(3)
+    corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]) * 2 - 1
+    absorbed = 0.0
+    Ie = I[mesh.hexes]
+    for xi in np.array(np.meshgrid(g, g, g)).reshape(3, -1).T:
+        N = np.prod(1 + corners * xi, axis=1) / 8
+        absorbed += (Ie @ N).sum() * voxel**3 / 8
+    absorbed /= L_B
+    q = mesh.boundary_quads
+    back = np.all(np.isclose(X[q][:, :, 0], -15.0), axis=1)
+    transmitted = I[q[back]].mean(axis=1).sum() * voxel**2
+    incident = 30.0 * 6.0
+    return abs(incident - absorbed - transmitted) / incident
+
+
+def test_absorbed_power_balances_incident_power(device):
+    e3 = _power_balance_error(device, 3.0)
+    e15 = _power_balance_error(device, 1.5)
+    assert e3 < 0.03
+    assert e15 < 0.5 * e3  # converging (second order in the voxel size)
+
+
+def test_shadowed_post_gets_no_light_and_its_neighbour_all_of_it(device):
+    """Light travelling +x: post B stands 60 um behind A, post C 60 um beside A."""
+    model = post(device, height=9.0, centers=((0.0, 0.0), (60.0, 0.0), (0.0, 60.0)))
+    mesh = model.mesh
+    X, s = mesh.rest_positions, mesh.structure_of_node
+
+    def lit_face(depth, k):
+        nodes = (s == k) & np.isclose(X[:, 0], X[s == k, 0].min())
+        return np.exp(-depth[nodes]).mean()
+
+    d = depth_for(model, (1.0, 0.0, 0.0))
+    a, b, c = (lit_face(d, k) for k in range(3))
+    assert a == pytest.approx(1.0) and c == pytest.approx(1.0)
+    assert b < 0.01 * a
+    # Without the BVH the shadow is gone: the effect matters here.
+    d_off = depth_for(model, (1.0, 0.0, 0.0), shadowing=False)
+    assert lit_face(d_off, 1) == pytest.approx(1.0)
+
+
+def test_non_convex_structure_shadows_itself(device):
+    """A U-shaped structure (two pillars joined at the base): light through the front pillar
+    reaches the back pillar attenuated by the front pillar's thickness, but only with the BVH."""
+    cells = np.zeros((10, 2, 5), dtype=bool)
+    cells[:3, :, :] = True  # back pillar, x in [0, 9]
+    cells[7:, :, :] = True  # front pillar, x in [21, 30]
+    cells[:, :, 0] = True  # base joining them
+    mesh = build_hex_mesh([StructureCells(cells, np.zeros(3), 3.0, np.array([0, 0, 1.0]))])
+    model = Model(mesh, device=device)
+    X = mesh.rest_positions
+    probe = np.isclose(X[:, 0], 9.0) & (X[:, 2] >= 6.0)  # lit face of the back pillar, above the base
+    with_bvh = np.exp(-depth_for(model, (-1.0, 0.0, 0.0)))[probe]
+    without = np.exp(-depth_for(model, (-1.0, 0.0, 0.0), shadowing=False))[probe]
+    assert np.allclose(with_bvh, math.exp(-9.0 / L_B), rtol=1e-6)  # BVH hit points are float32
+    assert np.allclose(without, 1.0)
+
+
+def _rotation(axis, degrees):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    a = math.radians(degrees)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def test_ray_casting_is_invariant_under_rigid_rotation(device, rng):
+    """Optical depths of a (bleached, bent) post do not change when the shape and the light
+    direction are rotated together, and a rigidly tilted post matches the upright one."""
+    model = post(device, size=12.0, height=30.0)
+    X = model.mesh.rest_positions
+    state = State(model, trans_fraction=rng.uniform(0.2, 1.0, model.node_count))
+    z = X[:, 2]
+    bend = np.stack([X[:, 0] + 0.004 * z**2, X[:, 1], X[:, 2] - 0.0001 * z**3 / 3], axis=1)  # smooth bend
+    w = np.array([-1.0, 0.3, -0.6])
+    R = _rotation([0.2, 1.0, 0.3], 15.0)
+    assert (R @ w)[2] < 0
+    for shape in (X, bend):
+        state.positions.assign(shape)
+        d0 = depth_for(model, w, state)
+        state.positions.assign(shape @ R.T + np.array([3.0, -4.0, 1.0]))
+        d1 = depth_for(model, R @ w, state)
+        assert np.all(np.isfinite(d0)) and np.abs(d1 - d0).max() < 1e-8 * max(1.0, d0.max())
+
+
+def test_grazing_and_axial_light_are_finite_and_continuous(device):
+    """Light exactly along the side faces or exactly down the axis: no NaN; nodes on a face the
+    light runs along take the value of the material side (continuous with the interior)."""
+    model = post(device, size=12.0, height=30.0)
+    X = model.mesh.rest_positions
+    along_face = np.exp(-depth_for(model, (-1.0, 0.0, 0.0)))  # runs along the y = +-6 faces
+    assert np.allclose(along_face, np.exp(-(6.0 - X[:, 0]) / L_B), atol=1e-12)
+    axial = np.exp(-depth_for(model, (0.0, 0.0, -1.0)))  # runs along every vertical edge
+    assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-12)
+
+
+def test_lights_reject_bad_input():
+    with pytest.raises(ValueError, match="direction"):
+        DirectionalLight((0.0, 0.0, 0.0), 10.0)
+    with pytest.raises(ValueError, match="below the substrate"):
+        DirectionalLight((1.0, 0.0, 0.2), 10.0)
+    with pytest.raises(ValueError, match="intensity"):
+        DirectionalLight((1.0, 0.0, 0.0), -1.0)
+    with pytest.raises(ValueError, match="overlap"):
+        DirectionalLight((1.0, 0.0, 0.0), 1.0, on=[(0, 10), (5, 20)])
+    pair = lamp_pair((1.0, 0.0, 0.0), 42.0)
+    angles = [math.degrees(math.atan2(l.direction[1], l.direction[0])) for l in pair]
+    assert angles == pytest.approx([-1.0, 1.0]) and sum(l.intensity for l in pair) == pytest.approx(42.0)
+
+
+def test_photostationary_state_at_the_lit_surface(device):
+    """Long illumination: surface n_t -> 1 / (1 + I0 / I_s), I_s = 1 / (Gamma tau)."""
+    model = post(device, size=12.0, height=9.0)
+    I0 = 100.0
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), I0)], mechanics=False)
+    state = State(model)
+    for _ in range(20):
+        sim.step(state, 100.0)
+    material = Material()
+    I_s = 1.0 / (material.excitation_per_intensity * material.relaxation_time())
+    surface = np.isclose(model.mesh.rest_positions[:, 0], 6.0)
+    assert np.allclose(state.trans_fraction.numpy()[surface], 1.0 / (1.0 + I0 / I_s), rtol=1e-6)
+
+
+def test_cis_fraction_relaxes_with_time_constant_tau(device):
+    model = post(device, size=6.0, height=9.0)
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0, on=[(0.0, 30.0)])], mechanics=False)
+    state = State(model)
+    sim.step(state, 30.0)
+    cis0 = 1.0 - state.trans_fraction.numpy()
+    for k in range(4):
+        sim.step(state, 60.0)  # dark: exact decay, whatever dt
+        cis = 1.0 - state.trans_fraction.numpy()
+        assert np.allclose(cis, cis0 * math.exp(-60.0 * (k + 1) / 120.0), rtol=1e-10)
+
+
+def test_steps_are_cut_at_light_switches(device):
+    """One 100 s step over a light that is on for [10, 40) gives the exact exposure of 30 s."""
+    model = post(device, size=6.0, height=6.0)
+    light = DirectionalLight((-1.0, 0.0, 0.0), 80.0, on=[(10.0, 40.0)])
+    sim = Simulation(model, [light], mechanics=False, relaxation=False)
+    state = State(model)
+    sim.step(state, 100.0)
+    surface = np.isclose(model.mesh.rest_positions[:, 0], 3.0)
+    assert np.allclose(state.trans_fraction.numpy()[surface], math.exp(-1e-4 * 80.0 * 30.0), rtol=1e-12)
+
+
+def test_arrhenius_relaxation_time():
+    m = Material(tau="arrhenius")
+    assert m.relaxation_time(60.0) == pytest.approx(120.0)
+    taus = [m.relaxation_time(t) for t, _ in CIS_HALF_LIVES]
+    assert all(a > b for a, b in zip(taus, taus[1:]))
+    # The fitted law reproduces the measured half-life ratios (relative to 60 C) within 25%.
+    for (t, h), tau in zip(CIS_HALF_LIVES, taus):
+        assert tau / 120.0 == pytest.approx(h / CIS_HALF_LIVES[0][1], rel=0.25)
+
+
+def test_post_bends_towards_the_light_and_relaxes_when_dark(device):
+    """A z-aligned post lit from +x contracts on its lit side and bends towards the light; in
+    the dark it straightens again with the cis lifetime."""
+    model = post(device, size=12.0, height=60.0)
+    light = DirectionalLight((-1.0, 0.0, 0.0), 115.0, on=[(0.0, 20.0)])
+    sim = Simulation(model, [light])
+    state = State(model)
+    top = TopFaces(model.mesh)
+    for _ in range(4):
+        sim.step(state, 5.0)
+    tip_lit = top.measure(state.positions.numpy())[0][0]
+    assert tip_lit[0] > 0.2 and abs(tip_lit[1]) < 1e-4 * tip_lit[0]  # symmetric to solver tolerance
+    tips = []
+    for _ in range(3):
+        sim.step(state, 40.0)
+        tips.append(top.measure(state.positions.numpy())[0][0][0])
+    # Small strains: the deflection follows the cis fraction, which decays as exp(-t / tau).
+    ratios = np.array(tips) / tip_lit[0]
+    assert np.allclose(ratios, np.exp(-40.0 * np.arange(1, 4) / 120.0), rtol=0.05)
+
+
+def _trajectory(model, coupling, dt, duration=16.0):
+    # Slightly downward light: with exactly horizontal light the top face is grazing, and its
+    # first tilt switches the top nodes from shaded to lit, a kink that hides the time order.
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, -0.3), 400.0)], coupling=coupling)
+    state = State(model)
+    top = TopFaces(model.mesh)
+    out = []
+    for _ in range(int(round(duration / dt))):
+        sim.step(state, dt)
+        out.append(top.measure(state.positions.numpy())[0][0])
+    return np.array(out)[int(round(4.0 / dt)) - 1 :: int(round(4.0 / dt))]  # samples at 4, 8, 12, 16 s
+
+
+def test_predictor_corrector_is_second_order_and_split_first_order(device):
+    model = post(device, size=9.0, height=30.0)
+    reference = _trajectory(model, "predictor-corrector", 0.25)
+    err = {c: [np.abs(_trajectory(model, c, dt) - reference).max() for dt in (4.0, 2.0)] for c in ("split", "predictor-corrector")}
+    order = {c: math.log2(e[0] / e[1]) for c, e in err.items()}
+    assert 0.7 < order["split"] < 1.5
+    assert order["predictor-corrector"] > 1.6
+    assert err["predictor-corrector"][1] < err["split"][1]
+
+
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
+def test_light_cpu_and_cuda_agree(rng):
+    trans = rng.uniform(0.1, 1.0, 11 * 11 * 11)
+    out = []
+    for device in ("cpu", "cuda:0"):
+        model = post(device, height=30.0, centers=((0.0, 0.0),))
+        out.append(depth_for(model, (-1.0, 0.2, -0.4), State(model, trans_fraction=trans)))
+    assert np.abs(out[0] - out[1]).max() < 1e-9
