@@ -1,0 +1,5 @@
+import sys
+
+from lcewarp.cli import main
+
+sys.exit(main())

@@ -1,0 +1,197 @@
+"""HDF5 results (layout: LAYOUT.md beside this file), written frame by frame in SWMR mode.
+
+Every frame is flushed, so a crash loses at most the frame in flight and a reader can open the
+file while the run writes it. ``time`` is extended last in each frame: a frame counts as written
+once its time is there. A small ``checkpoint`` group holds the full state of the last frame
+(positions, trans fraction) so an interrupted run can resume exactly.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+FORMAT_VERSION = 1
+FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
+
+
+@dataclass
+class Frame:
+    """One recorded instant. time s; tip (P, 3) um; twist (P,) deg; surface_positions (S, 3) um;
+    surface_trans_fraction (S,); light_on (L,); fields: name -> (N, ...) per-node arrays;
+    positions (N, 3) and trans_fraction (N,) of all nodes (the checkpoint)."""
+
+    time: float
+    tip: np.ndarray
+    twist: np.ndarray
+    surface_positions: np.ndarray
+    surface_trans_fraction: np.ndarray
+    light_on: np.ndarray
+    positions: np.ndarray
+    trans_fraction: np.ndarray
+    fields: dict = field(default_factory=dict)
+
+
+@dataclass
+class ResultHeader:
+    """What is fixed for a run: mesh, structures, lights and metadata (root attributes)."""
+
+    rest_positions: np.ndarray
+    hexes: np.ndarray
+    structure_of_node: np.ndarray
+    structure_names: list
+    rest_centers: np.ndarray
+    surface_nodes: np.ndarray
+    surface_quads: np.ndarray
+    structure_of_quad: np.ndarray
+    light_directions: np.ndarray
+    light_intensities: np.ndarray
+    light_names: list
+    light_on_intervals: list
+    fields: list
+    attrs: dict
+
+
+def _chunk(shape, itemsize, target=1 << 20):
+    """Chunks of one frame (or as many frames as fit in ~1 MB) along T."""
+    per_frame = int(np.prod(shape)) * itemsize
+    frames = max(1, min(64, target // max(per_frame, 1)))
+    if per_frame > target:  # a frame larger than the target: split it along the node axis
+        rows = max(1, target // max(per_frame // shape[0], 1))
+        return (1, min(rows, shape[0]), *shape[1:])
+    return (frames, *shape)
+
+
+class ResultWriter:
+    """Creates (or, with resume, reopens) a result file and appends frames."""
+
+    def __init__(self, path: str | Path, header: ResultHeader | None = None, resume: bool = False):
+        self.path = Path(path)
+        if resume:
+            self.file = h5py.File(self.path, "a", libver="latest")
+            self.frames = int(self.file["time"].shape[0])
+            self._truncate(self.frames)
+            self.fields = [n for n in FIELD_SHAPES if f"fields/{n}" in self.file]
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.file = h5py.File(self.path, "w", libver="latest")
+            self._create(header)
+            self.frames = 0
+            self.fields = list(header.fields)
+        self.file.swmr_mode = True
+
+    def _create(self, h: ResultHeader) -> None:
+        f = self.file
+        f.attrs.update({"format": "lcewarp-result", "format_version": FORMAT_VERSION, "source": "simulation"})
+        for k, v in h.attrs.items():
+            f.attrs[k] = v
+        f["rest_positions"] = h.rest_positions
+        f["hexes"] = h.hexes.astype(np.int32)
+        f["structure_of_node"] = h.structure_of_node.astype(np.int32)
+        f["structure_names"] = np.array(h.structure_names, dtype=h5py.string_dtype())
+        f["rest_centers"] = h.rest_centers
+        f["surface_nodes"] = h.surface_nodes.astype(np.int32)
+        f["surface_quads"] = h.surface_quads.astype(np.int32)
+        f["structure_of_quad"] = h.structure_of_quad.astype(np.int32)
+        g = f.create_group("lights")
+        g["direction"] = np.asarray(h.light_directions, dtype=np.float64).reshape(-1, 3)
+        g["intensity"] = np.asarray(h.light_intensities, dtype=np.float64)
+        g["names"] = np.array(h.light_names, dtype=h5py.string_dtype())
+        for k, on in enumerate(h.light_on_intervals):
+            if on is not None:
+                g[f"on_intervals_{k}"] = np.asarray(on, dtype=np.float64).reshape(-1, 2)
+        P, S, L, N = len(h.structure_names), len(h.surface_nodes), len(h.light_names), len(h.rest_positions)
+        series = {
+            "time": ((), np.float64),
+            "tip": ((P, 3), np.float64),
+            "twist": ((P,), np.float64),
+            "surface_positions": ((S, 3), np.float32),
+            "surface_trans_fraction": ((S,), np.float32),
+            "light_on": ((L,), np.int8),
+        }
+        series.update({f"fields/{n}": ((N, *FIELD_SHAPES[n]), np.float64) for n in h.fields})
+        for name, (shape, dtype) in series.items():
+            f.create_dataset(
+                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                chunks=_chunk(shape, np.dtype(dtype).itemsize) if shape else (1024,),
+                compression="gzip" if shape else None, compression_opts=1 if shape else None, shuffle=bool(shape),
+            )
+        c = f.create_group("checkpoint")
+        c.create_dataset("positions", shape=(N, 3), dtype=np.float64)
+        c.create_dataset("trans_fraction", shape=(N,), dtype=np.float64)
+        c.create_dataset("time", shape=(1,), dtype=np.float64)
+        s = f.create_group("status")
+        s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
+        s.create_dataset("wall_time", data=np.zeros(1, dtype=np.float64))
+
+    def _series(self):
+        names = ["tip", "twist", "surface_positions", "surface_trans_fraction", "light_on"]
+        return names + [f"fields/{n}" for n in FIELD_SHAPES if f"fields/{n}" in self.file]
+
+    def _truncate(self, frames: int) -> None:
+        """Drop anything written beyond the last complete frame (a crash mid-frame)."""
+        for name in self._series():
+            if self.file[name].shape[0] != frames:
+                self.file[name].resize(frames, axis=0)
+
+    def append(self, frame: Frame) -> None:
+        f, k = self.file, self.frames
+        values = {
+            "tip": frame.tip, "twist": frame.twist, "surface_positions": frame.surface_positions,
+            "surface_trans_fraction": frame.surface_trans_fraction, "light_on": frame.light_on,
+        }
+        values.update({f"fields/{n}": frame.fields[n] for n in self.fields})
+        for name, v in values.items():
+            d = f[name]
+            d.resize(k + 1, axis=0)
+            d[k] = v
+        f["checkpoint/positions"][...] = frame.positions
+        f["checkpoint/trans_fraction"][...] = frame.trans_fraction
+        f["checkpoint/time"][0] = frame.time
+        t = f["time"]
+        t.resize(k + 1, axis=0)
+        t[k] = frame.time
+        f.flush()
+        self.frames = k + 1
+
+    def close(self, complete: bool, wall_time: float) -> None:
+        self.file["status/complete"][0] = int(complete)
+        self.file["status/wall_time"][0] = wall_time
+        self.file.flush()
+        self.file.close()
+
+
+def read_checkpoint(path: str | Path):
+    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML) of a result file."""
+    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+        frames = int(f["time"].shape[0])
+        if frames == 0:
+            raise ValueError(f"{path}: no frame was written; nothing to resume from")
+        return (
+            float(f["time"][frames - 1]),
+            f["checkpoint/positions"][...],
+            f["checkpoint/trans_fraction"][...],
+            frames,
+            str(f.attrs["scene"]),
+        )
+
+
+def read_result(path: str | Path) -> dict:
+    """All datasets of a result as numpy arrays, plus 'attrs' and 'effects' (parsed JSON)."""
+    out = {}
+    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+        frames = int(f["time"].shape[0])
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                data = obj[...] if obj.ndim == 0 or obj.maxshape[0] is not None else obj[:frames]
+                out[name] = data
+
+        f.visititems(visit)
+        out["attrs"] = dict(f.attrs)
+        out["effects"] = json.loads(f.attrs.get("effects", "{}"))
+    return out

@@ -1,0 +1,350 @@
+"""Running a scene: build the model, step it in time, record frames, resume.
+
+    result = lcewarp.run("scenes/fig3a-dancing.toml")          # files under output.dir
+    result = lcewarp.run(scene_dict, write_files=False)       # arrays only, nothing on disk
+
+The time loop steps by simulation.dt, cut at frame times (output.frame_every) and, inside the
+step, at light switches. Frames go to the HDF5 result as they are made; Ctrl-C or a failed step
+leaves a valid file holding every frame so far, and ``resume=True`` continues from its last
+frame. USD, XDMF and plots are written from the HDF5 file at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lcewarp.scene import Scene, SceneError, load_scene, scene_to_toml
+
+
+@dataclass
+class Result:
+    """Arrays of a run. time (T,) s; tip (T, P, 3) um; twist (T, P) deg; fields: name -> (T, N, ...);
+    effects: what ran and why; files: paths written; wall_time s; complete: the run reached its end."""
+
+    name: str
+    time: np.ndarray
+    tip: np.ndarray
+    twist: np.ndarray
+    structure_names: list
+    rest_centers: np.ndarray
+    fields: dict = field(default_factory=dict)
+    effects: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+    complete: bool = False
+    device: str = ""
+    log: object = None
+
+
+@dataclass
+class Setup:
+    """Everything built from a scene before the first step."""
+
+    scene: Scene
+    mesh: object
+    model: object
+    simulation: object
+    lights: list
+    names: list
+    rest_centers: np.ndarray
+    effects: dict
+
+
+def resolve_effects(scene: Scene) -> dict:
+    """Which physics runs, and why: {effect: {"ran": bool, "why": str}}."""
+    e, lights = scene.effects, scene.lights
+    any_on = any(l.intensity > 0 for l in lights)
+    out = {
+        "mechanics": {"ran": e.mechanics, "why": "effects.mechanics" if not e.mechanics else "default"},
+        "light_transport": {"ran": any_on, "why": "at least one light with intensity > 0" if any_on else "no light is ever on"},
+        "photobleaching": {"ran": any_on and e.photobleaching, "why": "effects.photobleaching" + ("" if e.photobleaching else " = false: attenuation frozen at 1/l_B")},
+        "relaxation": {"ran": e.relaxation, "why": "effects.relaxation" + ("" if e.relaxation else " = false: tau = infinity")},
+        "temperature_dependence": {"ran": scene.material.tau == "arrhenius", "why": "material.tau = 'arrhenius'" if scene.material.tau == "arrhenius" else f"tau fixed at {scene.material.tau} s"},
+    }
+    if e.shadowing == "auto":
+        out["shadowing"] = {"ran": any_on, "why": "auto: BVH over all structures (inter-structure and self-shadowing)" if any_on else "auto: no light"}
+    else:
+        out["shadowing"] = {"ran": bool(e.shadowing) and any_on, "why": f"effects.shadowing = {str(e.shadowing).lower()}"}
+    return out
+
+
+def build(scene: Scene, device: str | None = None) -> Setup:
+    """Scene -> mesh, model, lights and the time stepper (raises SceneError for what only shows
+    at build time, e.g. a mesh too large for the device)."""
+    from lcewarp.device import resolve_device
+    from lcewarp.geometry import build_hex_mesh, post_structure
+    from lcewarp.light import DirectionalLight, lamp_pair
+    from lcewarp.material import Material
+    from lcewarp.mechanics import SolverOptions
+    from lcewarp.model import Model
+    from lcewarp.simulation import Simulation
+
+    if scene.simulation.model != "fem":
+        raise SceneError(f"simulation.model = {scene.simulation.model!r} is not available yet; use 'fem'")
+    sim = scene.simulation
+    try:
+        device = resolve_device(device or sim.device)
+    except ValueError as err:
+        raise SceneError(f"simulation.device: {err}") from None
+    names = scene.structure_names()
+    structures = []
+    for s, name in zip(scene.structures, names):
+        voxel = s.voxel or sim.voxel
+        st = post_structure(s.shape, s.size, s.height, voxel, center=tuple(s.center), sides=s.sides, name=name)
+        structures.append(type(st)(st.cells, st.origin, st.voxel, s.director_vector(), st.clamp, name))
+    _check_memory(structures, device)
+    mesh = build_hex_mesh(structures)
+    m = scene.material
+    material = Material(kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta,
+                        beer_length=m.beer_length, tau=m.tau)
+    model = Model(mesh, material, device=device)
+    lights = []
+    for k, l in enumerate(scene.lights):
+        name = l.name or f"light{k}"
+        on = [tuple(iv) for iv in l.on] if l.on is not None else None
+        lights += lamp_pair(l.direction, l.intensity, l.half_angle, on, name) if l.lamp_pair else [DirectionalLight(l.direction, l.intensity, on, name)]
+    effects = resolve_effects(scene)
+    simulation = Simulation(
+        model, lights, temperature=sim.temperature, mechanics=scene.effects.mechanics,
+        shadowing=effects["shadowing"]["ran"], photobleaching=scene.effects.photobleaching,
+        relaxation=scene.effects.relaxation, coupling=sim.coupling, solver_options=SolverOptions(rtol=sim.rtol),
+        tau_reference=m.tau_reference,
+    )
+    rest_centers = np.array([s.center for s in scene.structures], dtype=np.float64)
+    return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects)
+
+
+# Device memory per hex and per node of the model and solver (bytes), measured from the arrays
+# they allocate (float64 mechanics): stiffness blocks dominate.
+BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4
+BYTES_PER_NODE = 27 * 72 + 20 * 24 + 72 + 64
+
+
+def _check_memory(structures, device: str) -> None:
+    import warp as wp
+
+    hexes = sum(int(s.cells.sum()) for s in structures)
+    nodes = sum(int(np.prod(np.array(s.cells.shape) + 1)) for s in structures)  # upper bound
+    need = hexes * BYTES_PER_HEX + nodes * BYTES_PER_NODE
+    d = wp.get_device(device)
+    if d.is_cuda:
+        available = d.total_memory
+    else:
+        import os
+
+        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > 0.8 * available:
+        raise SceneError(
+            f"the scene needs about {need / 2**30:.1f} GiB for {hexes:,} hexes, more than 80% of the "
+            f"{available / 2**30:.1f} GiB of {device}; use a larger simulation.voxel or fewer structures"
+        )
+
+
+def _header(setup: Setup, fields):
+    from lcewarp.record.hdf5 import ResultHeader
+
+    mesh = setup.mesh
+    surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
+    import warp as wp
+
+    from lcewarp import __version__
+    from lcewarp.device import device_description
+
+    scene = setup.scene
+    attrs = {
+        "name": scene.simulation.name,
+        "scene": scene_to_toml(scene),
+        "lcewarp_version": __version__,
+        "warp_version": wp.__version__,
+        "device": f"{device_description(setup.model.device)} ({setup.model.device})",
+        "dt": scene.simulation.dt,
+        "duration": scene.simulation.duration,
+        "frame_every": scene.output.frame_every,
+        "effects": json.dumps(setup.effects),
+    }
+    return ResultHeader(
+        rest_positions=mesh.rest_positions, hexes=mesh.hexes, structure_of_node=mesh.structure_of_node,
+        structure_names=setup.names, rest_centers=setup.rest_centers, surface_nodes=surface_nodes,
+        surface_quads=surface_quads.reshape(-1, 4), structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
+        light_directions=[l.direction for l in setup.lights], light_intensities=[l.intensity for l in setup.lights],
+        light_names=[l.name for l in setup.lights], light_on_intervals=[l.on for l in setup.lights],
+        fields=list(fields), attrs=attrs,
+    )
+
+
+def frame_times(duration: float, frame_every: float) -> np.ndarray:
+    """0, frame_every, ... up to duration (the last frame at duration itself)."""
+    count = int(math.floor(duration / frame_every + 1e-9))
+    times = frame_every * np.arange(count + 1)
+    if duration - times[-1] > 1e-9 * duration:
+        times = np.append(times, duration)
+    return times
+
+
+def run(
+    scene: Scene | str | Path | dict,
+    overrides: list[str] | None = None,
+    device: str | None = None,
+    out_dir: str | Path | None = None,
+    write_files: bool = True,
+    resume: bool = False,
+    progress: bool = False,
+) -> Result:
+    """Run a scene (object, TOML path or dict). Returns the :class:`Result`; with write_files,
+    also the HDF5 result (and USD, XDMF, plots as the scene's [output] asks) under out_dir."""
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, overrides)
+    elif overrides:
+        scene = load_scene(scene.model_dump(mode="json", exclude_none=True), overrides)
+    setup = build(scene, device)
+    return _time_loop(setup, Path(out_dir or scene.output.dir), write_files, resume, progress)
+
+
+def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, progress: bool) -> Result:
+    import warp as wp
+
+    from lcewarp.observables import TopFaces
+    from lcewarp.record.hdf5 import Frame, ResultWriter, read_checkpoint
+    from lcewarp.state import State
+
+    scene, model, simulation = setup.scene, setup.model, setup.simulation
+    fields = list(dict.fromkeys(scene.output.fields))
+    times = frame_times(scene.simulation.duration, scene.output.frame_every)
+    h5_path = out_dir / f"{scene.simulation.name}.h5"
+    state = State(model)
+    first = 0
+    writer = None
+    if write_files:
+        if resume and h5_path.exists():
+            t0, positions, trans, frames, scene_text = read_checkpoint(h5_path)
+            if scene_text != scene_to_toml(scene):
+                raise SceneError(f"--resume: {h5_path} was written for a different scene; remove it or run without --resume")
+            state.positions.assign(positions)
+            state.trans_fraction.assign(trans)
+            state.time = t0
+            first = frames
+            writer = ResultWriter(h5_path, resume=True)
+        else:
+            writer = ResultWriter(h5_path, _header(setup, fields))
+    surface_nodes = np.unique(model.mesh.boundary_quads)
+    top = TopFaces(model.mesh)
+    recorded = {k: [] for k in ("time", "tip", "twist")}
+    recorded_fields = {n: [] for n in fields}
+
+    def record():
+        simulation.update_light(state)
+        # .numpy() of a CPU array is a view of the live state: copy what is kept.
+        x = state.positions.numpy().copy()
+        trans = state.trans_fraction.numpy().copy()
+        tip, twist = top.measure(x)
+        values = {"positions": x, "trans_fraction": trans, "intensity": state.intensity.numpy().copy() if "intensity" in fields else None}
+        frame = Frame(
+            time=state.time, tip=tip, twist=twist, surface_positions=x[surface_nodes].astype(np.float32),
+            surface_trans_fraction=trans[surface_nodes].astype(np.float32),
+            light_on=np.array([l.is_on(state.time) for l in setup.lights], dtype=np.int8), positions=x,
+            trans_fraction=trans, fields={n: values[n] for n in fields},
+        )
+        if writer is not None:
+            writer.append(frame)
+        for k in recorded:
+            recorded[k].append(getattr(frame, k))
+        for n in fields:
+            recorded_fields[n].append(frame.fields[n])
+
+    bar = _progress(progress, scene, times[-1], state.time)
+    start = time.perf_counter()
+    complete = False
+    interrupted = None
+    # SIGTERM (a scheduler stopping the job) ends the run as cleanly as Ctrl-C does.
+    catch_term = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    if catch_term:
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        if first == 0:
+            record()
+        for target in times[max(first, 1):]:
+            while state.time < target - 1e-9 * max(target, 1.0):
+                dt = min(scene.simulation.dt, target - state.time)
+                simulation.step(state, dt)
+                if bar is not None:
+                    bar.update(state.time, time.perf_counter() - start)
+            state.time = float(target)
+            record()
+        complete = True
+    except KeyboardInterrupt as err:
+        interrupted = err
+    finally:
+        wall = time.perf_counter() - start
+        if catch_term:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close(complete, wall)
+    files = {}
+    if write_files:
+        files["h5"] = h5_path
+        files.update(_derived_outputs(scene, h5_path))
+    result = Result(
+        name=scene.simulation.name, time=np.array(recorded["time"]), tip=np.array(recorded["tip"]),
+        twist=np.array(recorded["twist"]), structure_names=setup.names, rest_centers=setup.rest_centers,
+        fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=setup.effects, files=files,
+        wall_time=wall, complete=complete, device=model.device, log=simulation.log,
+    )
+    if interrupted is not None:
+        raise RunInterrupted(result) from interrupted
+    wp.synchronize_device(model.device)
+    return result
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) stopped the run; ``result`` holds what was recorded, the file is valid."""
+
+    def __init__(self, result: Result):
+        super().__init__(f"run interrupted at t = {result.time[-1] if len(result.time) else 0:.6g} s")
+        self.result = result
+
+
+def _derived_outputs(scene: Scene, h5_path: Path) -> dict:
+    """USD, XDMF and plots from the HDF5 result, as [output] asks (recorders are optional)."""
+    files = {}
+    out = scene.output
+    if out.xdmf:
+        from lcewarp.record.xdmf import write_xdmf
+
+        files["xdmf"] = write_xdmf(h5_path)
+    if out.usd:
+        from lcewarp.record.usd import write_usd
+
+        files["usd"] = write_usd(h5_path)
+    if out.plots:
+        from lcewarp.record.plots import plot_result
+
+        files["plots"] = plot_result(h5_path)
+    return files
+
+
+class _Progress:
+    def __init__(self, scene: Scene, end: float, start: float):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=end, initial=start, unit="s sim", desc=scene.simulation.name,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
+
+    def update(self, t: float, wall: float) -> None:
+        self.bar.update(t - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _progress(enabled: bool, scene: Scene, end: float, start: float):
+    return _Progress(scene, end, start) if enabled else None

@@ -1,0 +1,83 @@
+"""Running scenes end to end: HDF5 round trip, API without files, interruption and resume."""
+
+import h5py
+import numpy as np
+import pytest
+
+import lcewarp
+from lcewarp.record.hdf5 import read_result
+from lcewarp.runner import RunInterrupted
+from lcewarp.simulation import Simulation
+
+
+def tiny_scene(name="tiny", duration=12.0, **output):
+    out = {"frame_every": 2.0, "fields": ["trans_fraction", "intensity", "positions"], "usd": False, "xdmf": False, "plots": False}
+    out.update(output)
+    return {
+        "simulation": {"name": name, "duration": duration, "dt": 2.0, "voxel": 3.0, "device": "cpu"},
+        "structures": [{"type": "post", "size": 6.0, "height": 30.0, "director": {"theta": 55.0, "phi": 90.0}}],
+        "lights": [{"direction": [-1.0, 0.0, -0.2], "intensity": 200.0, "on": [[0.0, 8.0]]}],
+        "output": out,
+    }
+
+
+def test_api_runs_without_touching_disk(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = lcewarp.run(tiny_scene(), write_files=False)
+    assert list(tmp_path.iterdir()) == []
+    assert result.complete and np.allclose(result.time, np.arange(0, 13, 2.0))
+    assert result.tip.shape == (7, 1, 3) and result.twist.shape == (7, 1)
+    assert result.fields["intensity"].shape == (7, result.fields["trans_fraction"].shape[1])
+    assert np.all(result.tip[0] == 0) and np.linalg.norm(result.tip[4, 0]) > 0.1
+    assert result.effects["mechanics"]["ran"] and not result.effects["temperature_dependence"]["ran"]
+
+
+def test_hdf5_holds_what_the_run_returned(tmp_path):
+    result = lcewarp.run(tiny_scene(), out_dir=tmp_path)
+    data = read_result(result.files["h5"])
+    assert np.array_equal(data["time"], result.time)
+    assert np.array_equal(data["tip"], result.tip) and np.array_equal(data["twist"], result.twist)
+    assert np.array_equal(data["fields/intensity"], result.fields["intensity"])
+    assert data["attrs"]["format"] == "lcewarp-result" and data["status/complete"][0] == 1
+    assert "[simulation]" in data["attrs"]["scene"] and data["effects"]["light_transport"]["ran"]
+    surface = data["surface_nodes"]
+    assert np.allclose(data["surface_positions"][-1], data["fields/positions"][-1][surface], atol=1e-5)
+    assert data["light_on"][:, 0].tolist() == [1, 1, 1, 1, 0, 0, 0]
+    # The tip is the top-face centroid displacement: check it against the stored positions.
+    top = np.isclose(data["rest_positions"][:, 2], 30.0)
+    tip = data["fields/positions"][:, top].mean(axis=1) - data["rest_positions"][top].mean(axis=0)
+    assert np.allclose(tip, data["tip"][:, 0], atol=1e-12)
+    with h5py.File(result.files["h5"], "r") as f:
+        assert f["tip"].compression == "gzip"
+
+
+def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path, monkeypatch):
+    reference = lcewarp.run(tiny_scene(), out_dir=tmp_path / "ref")
+    calls = {"n": 0}
+    original = Simulation.step
+
+    def interrupted_step(self, state, dt):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return original(self, state, dt)
+
+    monkeypatch.setattr(Simulation, "step", interrupted_step)
+    with pytest.raises(RunInterrupted) as stop:
+        lcewarp.run(tiny_scene(), out_dir=tmp_path / "cut")
+    assert len(stop.value.result.time) == 4  # frames at 0, 2, 4, 6 s
+    partial = read_result(tmp_path / "cut" / "tiny.h5")
+    assert len(partial["time"]) == 4 and partial["status/complete"][0] == 0
+    monkeypatch.setattr(Simulation, "step", original)
+    lcewarp.run(tiny_scene(), out_dir=tmp_path / "cut", resume=True)
+    resumed = read_result(tmp_path / "cut" / "tiny.h5")
+    assert np.array_equal(resumed["time"], reference.time)
+    assert np.array_equal(resumed["tip"], reference.tip)  # the CPU is deterministic: same bits
+    assert np.array_equal(resumed["fields/trans_fraction"], reference.fields["trans_fraction"])
+    assert resumed["status/complete"][0] == 1
+
+
+def test_resume_refuses_a_different_scene(tmp_path):
+    lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
+    with pytest.raises(lcewarp.scene.SceneError, match="different scene"):
+        lcewarp.run(tiny_scene(duration=8.0), out_dir=tmp_path, resume=True)

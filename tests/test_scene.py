@@ -1,0 +1,87 @@
+"""Scene files: every shipped scene validates; bad input fails early with a message naming the field."""
+
+from pathlib import Path
+
+import pytest
+
+from lcewarp.scene import SceneError, load_scene, scene_to_toml
+
+SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml"))
+
+
+def minimal(**sections):
+    data = {"structures": [{"type": "post", "size": 12.0, "height": 30.0}], "lights": [{"direction": [-1.0, 0.0, 0.0]}]}
+    data.update(sections)
+    return data
+
+
+@pytest.mark.parametrize("path", SCENES, ids=[p.name for p in SCENES])
+def test_shipped_scenes_validate_and_round_trip(path):
+    scene = load_scene(path)
+    import tomllib
+
+    assert load_scene(tomllib.loads(scene_to_toml(scene))) == scene
+
+
+def test_defaults_come_from_the_spec():
+    s = load_scene(minimal())
+    assert (s.material.kappa, s.material.mu, s.material.Im, s.material.alpha_ratio) == (28.0, 0.57, 30.0, 0.175)
+    assert (s.material.beer_length, s.material.tau, s.simulation.voxel) == (5.0, 120.0, 3.0)
+
+
+BAD = [
+    ({"simulation": {"dt": -1.0}}, "simulation.dt"),
+    ({"simulation": {"dt": float("nan")}}, "finite"),
+    ({"simulation": {"duration": float("inf")}}, "simulation.duration"),
+    ({"simulation": {"bogus": 1}}, "simulation.bogus"),
+    ({"simulation": {"device": "gpu7"}}, "simulation.device"),
+    ({"simulation": {"model": "magic"}}, "simulation.model"),
+    ({"simulation": {"dt": 10.0, "duration": 5.0}}, "must not exceed duration"),
+    ({"simulation": {"voxel": 50.0}}, "larger than the post size"),
+    ({"material": {"mu": 0.0}}, "material.mu"),
+    ({"material": {"Im": 2.0}}, "material.Im"),
+    ({"material": {"tau": "forever"}}, "material.tau"),
+    ({"material": {"beta": "three"}}, "material.beta"),
+    ({"effects": {"shadowing": "sometimes"}}, "effects.shadowing"),
+    ({"structures": []}, "structures"),
+    ({"structures": [{"type": "post", "size": -3.0}]}, "structures[0].size"),
+    ({"structures": [{"type": "tower"}]}, "structures[0]"),
+    ({"structures": [{"type": "post", "shape": "polygon"}]}, "sides >= 3"),
+    ({"structures": [{"type": "post", "director": [0.0, 0.0, 0.0]}]}, "non-zero length"),
+    ({"structures": [{"type": "post", "director": {"theta": 200.0}}]}, "theta"),
+    ({"structures": [{"type": "post", "center": [0.0, 0.0]}, {"type": "post", "center": [10.0, 0.0]}]}, "overlap"),
+    ({"lights": [{"direction": [0.0, 0.0, 0.0]}]}, "non-zero vector"),
+    ({"lights": [{"direction": [0.0, 0.0, 1.0]}]}, "below the substrate"),
+    ({"lights": [{"intensity": -5.0}]}, "lights[0].intensity"),
+    ({"lights": [{"on": [[10.0, 5.0]]}]}, "start < end"),
+    ({"lights": [{"on": [[0.0, 10.0], [5.0, 20.0]]}]}, "must not overlap"),
+    ({"output": {"fields": ["stress"]}}, "output.fields"),
+    ({"output": {"frame_every": 0.1}}, "shorter than simulation.dt"),
+]
+
+
+@pytest.mark.parametrize("sections,needle", BAD, ids=[n for _, n in BAD])
+def test_bad_scenes_fail_with_a_named_field(sections, needle):
+    with pytest.raises(SceneError) as err:
+        load_scene(minimal(**sections))
+    assert needle in str(err.value)
+
+
+def test_overrides_set_nested_values_and_list_items():
+    s = load_scene(minimal(), ["simulation.dt=0.5", "lights.0.intensity=42.1", "structures.0.director.theta=45",
+                               'simulation.name="renamed"'])
+    assert s.simulation.dt == 0.5 and s.lights[0].intensity == 42.1
+    assert s.structures[0].director.theta == 45 and s.simulation.name == "renamed"
+    with pytest.raises(SceneError, match="KEY=VALUE"):
+        load_scene(minimal(), ["simulation.dt"])
+    with pytest.raises(SceneError, match="out of range"):
+        load_scene(minimal(), ["lights.3.intensity=1"])
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(SceneError, match="does not exist"):
+        load_scene(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[simulation\nname = 1")
+    with pytest.raises(SceneError, match="not valid TOML"):
+        load_scene(bad)
