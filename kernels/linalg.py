@@ -187,3 +187,30 @@ def axpy_to(x: wp.array(dtype=wp.vec3d), alpha: wp.float64, d: wp.array(dtype=wp
 def negate_to(src: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
     i = wp.tid()
     out[i] = -src[i]
+
+
+# Dot products that allocate nothing, so they can sit inside a captured conditional graph body
+# (wp.utils.array_inner allocates a scratch buffer per call, which CUDA forbids there).
+DOT_BLOCK = 256
+
+
+@wp.kernel(enable_backward=False)
+def zero_scalar(out: wp.array(dtype=wp.float64)):
+    out[0] = ZERO
+
+
+@wp.kernel(enable_backward=False)
+def dot_tiled(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.float64)):
+    """out[0] += sum_i a_i . b_i, one block-wide reduction and one atomic per block (CUDA)."""
+    i = wp.tid()
+    v = ZERO
+    if i < a.shape[0]:
+        v = wp.dot(a[i], b[i])
+    wp.tile_atomic_add(out, wp.tile_sum(wp.tile(v)))
+
+
+@wp.kernel(enable_backward=False)
+def dot_serial(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.float64)):
+    """out[0] += sum_i a_i . b_i; CPU launches run serially, so the sum is deterministic."""
+    i = wp.tid()
+    wp.atomic_add(out, 0, wp.dot(a[i], b[i]))

@@ -20,7 +20,7 @@ the post axis) are resolved towards the material side, the limit of rays just in
 
 import warp as wp
 
-from .common import HALF, ONE, ZERO, hex_corner_sign, shape_grad_ref
+from .common import ZERO
 
 # Local node lists of the six hex faces (outward), as in lcewarp/geometry/voxel.py.
 FACE_NODES = wp.constant(wp.types.matrix(shape=(6, 4), dtype=wp.int32)(0, 4, 7, 3, 1, 2, 6, 5, 0, 1, 5, 4, 3, 7, 6, 2, 0, 3, 2, 1, 4, 5, 6, 7))
@@ -47,79 +47,83 @@ def element_attenuation(
 
 
 @wp.func
-def ray_triangle_t(origin: wp.vec3d, direction: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, tol: wp.float64) -> wp.float64:
+def ray_triangle_t(origin: wp.vec3, direction: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, tol: float) -> float:
     """Ray parameter of the crossing with triangle abc (barycentric tolerance tol), or -1."""
     e1 = b - a
     e2 = c - a
     pvec = wp.cross(direction, e2)
     det = wp.dot(e1, pvec)
-    scale = wp.length(e1) * wp.length(e2)
-    if wp.abs(det) <= wp.float64(1.0e-12) * scale:
-        return wp.float64(-1.0)  # ray parallel to the triangle's plane
-    inv = ONE / det
+    if wp.abs(det) <= 1.0e-6 * wp.length(e1) * wp.length(e2):
+        return -1.0  # ray parallel to the triangle's plane
+    inv = 1.0 / det
     s = origin - a
     u = wp.dot(s, pvec) * inv
-    if u < -tol or u > ONE + tol:
-        return wp.float64(-1.0)
+    if u < -tol or u > 1.0 + tol:
+        return -1.0
     qvec = wp.cross(s, e1)
     v = wp.dot(direction, qvec) * inv
-    if v < -tol or u + v > ONE + tol:
-        return wp.float64(-1.0)
+    if v < -tol or u + v > 1.0 + tol:
+        return -1.0
     return wp.dot(e2, qvec) * inv
 
 
 @wp.func
-def element_exit(
-    pos: wp.array(dtype=wp.vec3d), hexes: wp.array2d(dtype=wp.int32), e: int, origin: wp.vec3d, direction: wp.vec3d
-) -> wp.vec2d:
+def element_exit(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, origin: wp.vec3, direction: wp.vec3) -> wp.vec2:
     """(t, face) where the ray leaves hex e: the farthest crossing with a face triangle whose
     outward normal faces along the ray. Faces the ray enters through or runs along are never
     exits, so a ray along an edge or through a corner cannot bounce back; t = -1 if none."""
-    best_t = wp.float64(-1.0)
-    best_face = wp.float64(-1.0)
-    tol = wp.float64(1.0e-9)
+    best_t = float(-1.0)
+    best_face = float(-1.0)
+    tol = float(1.0e-5)
     for f in range(6):
-        p0 = pos[hexes[e, FACE_NODES[f, 0]]]
-        p1 = pos[hexes[e, FACE_NODES[f, 1]]]
-        p2 = pos[hexes[e, FACE_NODES[f, 2]]]
-        p3 = pos[hexes[e, FACE_NODES[f, 3]]]
-        t = wp.float64(-1.0)
-        if wp.dot(wp.cross(p1 - p0, p2 - p0), direction) > ZERO:
+        p0 = points[hexes[e, FACE_NODES[f, 0]]]
+        p1 = points[hexes[e, FACE_NODES[f, 1]]]
+        p2 = points[hexes[e, FACE_NODES[f, 2]]]
+        p3 = points[hexes[e, FACE_NODES[f, 3]]]
+        t = float(-1.0)
+        if wp.dot(wp.cross(p1 - p0, p2 - p0), direction) > 0.0:
             t = wp.max(t, ray_triangle_t(origin, direction, p0, p1, p2, tol))
-        if wp.dot(wp.cross(p2 - p0, p3 - p0), direction) > ZERO:
+        if wp.dot(wp.cross(p2 - p0, p3 - p0), direction) > 0.0:
             t = wp.max(t, ray_triangle_t(origin, direction, p0, p2, p3, tol))
         if t > best_t:
             best_t = t
-            best_face = wp.float64(f)
-    if best_t > wp.float64(-1.0) and best_t < ZERO:
-        best_t = ZERO  # a crossing at the start point, within round-off
-    return wp.vec2d(best_t, best_face)
+            best_face = float(f)
+    if best_t > -1.0 and best_t < 0.0:
+        best_t = 0.0  # a crossing at the start point, within round-off
+    return wp.vec2(best_t, best_face)
 
 
 @wp.func
-def enters_element(pos: wp.array(dtype=wp.vec3d), hexes: wp.array2d(dtype=wp.int32), e: int, corner: int, direction: wp.vec3d) -> int:
+def enters_element(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, corner: int, direction: wp.vec3) -> int:
     """1 if a ray leaving local corner `corner` of hex e along `direction` goes into the hex.
 
     The direction is mapped to the element's reference coordinates with the corner Jacobian;
     it enters if it points inwards along every reference axis (zero counts as inwards).
     """
-    xi = hex_corner_sign(corner)
-    Jm = wp.mat33d()
-    for a in range(8):
-        Jm += wp.outer(pos[hexes[e, a]], shape_grad_ref(a, xi))
-    if wp.abs(wp.determinant(Jm)) <= ZERO:
+    sx = ((corner + 1) >> 1) & 1
+    sy = (corner >> 1) & 1
+    sz = (corner >> 2) & 1
+    xi = wp.vec3(float(2 * sx - 1), float(2 * sy - 1), float(2 * sz - 1))
+    # Edges from this corner to its neighbours across x, y, z (local indices corner ^ 1, ^ 3, ^ 4):
+    # at a corner the trilinear map is exact along them, so they give the corner Jacobian (x 1/2).
+    c = points[hexes[e, corner]]
+    ex = points[hexes[e, corner ^ 1]] - c
+    ey = points[hexes[e, corner ^ 3]] - c
+    ez = points[hexes[e, corner ^ 4]] - c
+    Jm = wp.matrix_from_cols(-xi[0] * ex, -xi[1] * ey, -xi[2] * ez)
+    if wp.abs(wp.determinant(Jm)) <= 0.0:
         return 0
     dxi = wp.inverse(Jm) @ direction
     scale = wp.length(dxi)
     for k in range(3):
-        if dxi[k] * xi[k] > wp.float64(1.0e-9) * scale:
+        if dxi[k] * xi[k] > 1.0e-5 * scale:
             return 0
     return 1
 
 
 @wp.kernel(enable_backward=False)
 def march_optical_depth(
-    pos: wp.array(dtype=wp.vec3d),
+    points: wp.array(dtype=wp.vec3),
     hexes: wp.array2d(dtype=wp.int32),
     face_neighbors: wp.array2d(dtype=wp.int32),
     node_element_offsets: wp.array(dtype=wp.int32),
@@ -129,36 +133,38 @@ def march_optical_depth(
     bvh: wp.uint64,
     use_bvh: int,
     triangle_element: wp.array(dtype=wp.int32),
-    toward_light: wp.vec3d,
+    toward_light: wp.vec3,
     max_optical_depth: wp.float64,
-    offset: wp.float64,
+    offset: float,
     optical_depth: wp.array(dtype=wp.float64),
     path_steps: wp.array(dtype=wp.int32),
 ):
     """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
 
-    offset (um) moves the start of a BVH query off the surface just left; path_steps counts the
-    hexes each ray crossed (for the benchmark and the tests).
+    The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
+    doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
+    float64. offset (um) moves the start of a BVH query off the surface just left; path_steps
+    counts the hexes and BVH hits of each ray.
     """
     i = wp.tid()
     w = toward_light
-    p = pos[i]
+    p = points[i]
     element = int(-1)
     for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
         if element < 0:
             e = node_elements[k]
-            if enters_element(pos, hexes, e, node_element_corner[k], w) == 1:
+            if enters_element(points, hexes, e, node_element_corner[k], w) == 1:
                 element = e
-    depth = ZERO
+    depth = wp.float64(0.0)
     steps = int(0)
     while steps < MAX_MARCH_STEPS and depth < max_optical_depth:
         if element >= 0:
-            hit = element_exit(pos, hexes, element, p, w)
+            hit = element_exit(points, hexes, element, p, w)
             t = hit[0]
-            if t < ZERO:
+            if t < 0.0:
                 element = -1  # degenerate crossing: continue from here as if outside
             else:
-                depth += attenuation[element] * t
+                depth += attenuation[element] * wp.float64(t)
                 p = p + t * w
                 steps += 1
                 element = face_neighbors[element, int(hit[1])]
@@ -166,11 +172,10 @@ def march_optical_depth(
             if use_bvh == 0:
                 break
             start = p + offset * w
-            q = wp.mesh_query_ray(bvh, wp.vec3(wp.float32(start[0]), wp.float32(start[1]), wp.float32(start[2])),
-                                  wp.vec3(wp.float32(w[0]), wp.float32(w[1]), wp.float32(w[2])), wp.float32(1.0e7))
+            q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
             if not q.result:
                 break
-            p = start + wp.float64(q.t) * w
+            p = start + q.t * w
             element = triangle_element[q.face]
             steps += 1
     optical_depth[i] = depth
@@ -188,7 +193,7 @@ def accumulate_intensity(
 
 @wp.kernel(enable_backward=False)
 def boundary_points_f32(pos: wp.array(dtype=wp.vec3d), points: wp.array(dtype=wp.vec3)):
-    """float32 copy of the deformed positions for the BVH (Warp meshes are float32)."""
+    """float32 copy of the deformed positions for the ray march and the BVH (Warp meshes are float32)."""
     i = wp.tid()
     p = pos[i]
     points[i] = wp.vec3(wp.float32(p[0]), wp.float32(p[1]), wp.float32(p[2]))

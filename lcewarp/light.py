@@ -81,10 +81,11 @@ class LightTransport:
     material and strikes material again (another post, or the same structure deformed into a
     non-convex shape) is followed; without it a ray ends where it leaves its structure.
     photobleaching: attenuation from the current trans fraction (True) or frozen at the fresh
-    value 1/l_B (False). max_optical_depth: rays stop beyond this depth (exp(-40) ~ 4e-18).
+    value 1/l_B (False). max_optical_depth: rays stop beyond this depth: exp(-25) ~ 1e-11 of the
+    incident light, which would change n_t by < 1e-7 over 10^4 s at 1000 mW/cm^2.
     """
 
-    def __init__(self, model, lights, shadowing: bool = True, photobleaching: bool = True, max_optical_depth: float = 40.0):
+    def __init__(self, model, lights, shadowing: bool = True, photobleaching: bool = True, max_optical_depth: float = 25.0):
         self.model = model
         self.lights = list(lights)
         self.shadowing = shadowing
@@ -95,11 +96,10 @@ class LightTransport:
             self.attenuation = wp.zeros(e, dtype=wp.float64)
             self.optical_depth = [wp.zeros(n, dtype=wp.float64) for _ in self.lights]
             self.path_steps = wp.zeros(n, dtype=wp.int32)
-            self.bvh = None
-            if shadowing:
-                self.points = wp.zeros(n, dtype=wp.vec3)
-                wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
-                self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles)
+            # float32 deformed positions: what the ray march and the BVH work on.
+            self.points = wp.zeros(n, dtype=wp.vec3)
+            wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
+            self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles) if shadowing else None
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
@@ -119,8 +119,8 @@ class LightTransport:
             device=m.device,
         )
         self.kernel_launches["attenuation"] += 1
+        wp.launch(optics.boundary_points_f32, dim=m.node_count, inputs=[state.positions], outputs=[self.points], device=m.device)
         if self.bvh is not None:
-            wp.launch(optics.boundary_points_f32, dim=m.node_count, inputs=[state.positions], outputs=[self.points], device=m.device)
             self.bvh.refit()
             self.kernel_launches["refit"] += 1
 
@@ -136,9 +136,9 @@ class LightTransport:
                 optics.march_optical_depth,
                 dim=m.node_count,
                 inputs=[
-                    state.positions, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
+                    self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
                     m.node_element_corner, self.attenuation, self.bvh.id if self.bvh is not None else 0,
-                    int(self.bvh is not None), m.triangle_element, wp.vec3d(*self.lights[k].toward_light),
+                    int(self.bvh is not None), m.triangle_element, wp.vec3(*self.lights[k].toward_light),
                     float(self.max_optical_depth), float(self.offset),
                 ],
                 outputs=[self.optical_depth[k], self.path_steps],

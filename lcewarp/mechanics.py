@@ -101,6 +101,7 @@ class EquilibriumSolver:
             self.rz, self.rz_new, self.rr, self.pq, self.tol2 = scalar(), scalar(), scalar(), scalar(), scalar()
             self.counters = wp.zeros(4, dtype=wp.int32)
             self.cg_rel_tol = scalar()
+            self.dot_result = scalar()
             self.energy_sum = scalar()
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graph = None
@@ -186,9 +187,25 @@ class EquilibriumSolver:
         return float(self.min_jacobian_per_element.numpy().min())
 
     # ---- linear solve ----------------------------------------------------------------------
+    def _dot(self, a, b, out) -> None:
+        """out[0] = a . b on the device, without allocating (safe inside a captured graph)."""
+        m = self.model
+        wp.launch(linalg.zero_scalar, dim=1, outputs=[out], device=m.device)
+        if self._use_graph:
+            blocks = (m.node_count + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
+            wp.launch(linalg.dot_tiled, dim=blocks * linalg.DOT_BLOCK, inputs=[a, b], outputs=[out],
+                      block_dim=linalg.DOT_BLOCK, device=m.device)
+        else:
+            wp.launch(linalg.dot_serial, dim=m.node_count, inputs=[a, b], outputs=[out], device=m.device)
+
+    def dot(self, a, b) -> float:
+        """a . b as a Python float (synchronizes)."""
+        self._dot(a, b, self.dot_result)
+        return float(self.dot_result.numpy()[0])
+
     def _pcg_iteration(self):
         self.hessian_product(self.cg_p, self.cg_q)
-        wp.utils.array_inner(self.cg_p, self.cg_q, out=self.pq)
+        self._dot(self.cg_p, self.cg_q, self.pq)
         n, dev = self.model.node_count, self.model.device
         wp.launch(
             linalg.pcg_update_x,
@@ -197,8 +214,8 @@ class EquilibriumSolver:
             outputs=[self.direction, self.cg_r, self.cg_z],
             device=dev,
         )
-        wp.utils.array_inner(self.cg_r, self.cg_z, out=self.rz_new)
-        wp.utils.array_inner(self.cg_r, self.cg_r, out=self.rr)
+        self._dot(self.cg_r, self.cg_z, self.rz_new)
+        self._dot(self.cg_r, self.cg_r, self.rr)
         wp.launch(linalg.pcg_update_p, dim=n, inputs=[self.rz, self.rz_new, self.pq, self.cg_z], outputs=[self.cg_p], device=dev)
         wp.launch(
             linalg.pcg_advance, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.pq, self.tol2], outputs=[self.counters], device=dev
@@ -237,8 +254,8 @@ class EquilibriumSolver:
             outputs=[self.direction, self.cg_r, self.cg_z, self.cg_p],
             device=m.device,
         )
-        wp.utils.array_inner(self.cg_r, self.cg_z, out=self.rz)
-        wp.utils.array_inner(self.cg_r, self.cg_r, out=self.rr)
+        self._dot(self.cg_r, self.cg_z, self.rz)
+        self._dot(self.cg_r, self.cg_r, self.rr)
         wp.launch(
             linalg.pcg_set_tolerance,
             dim=1,
@@ -252,7 +269,7 @@ class EquilibriumSolver:
     def load_norm(self, trans_fraction) -> float:
         """|P g| at the rest shape: the force that activation and loads exert before any motion, uN."""
         self.energy_gradient(self.model.rest_positions, trans_fraction, self.trial_gradient)
-        return math.sqrt(wp.utils.array_inner(self.trial_gradient, self.trial_gradient))
+        return math.sqrt(self.dot(self.trial_gradient, self.trial_gradient))
 
     def solve(self, state) -> SolveReport:
         """Move ``state.positions`` to the equilibrium for ``state.trans_fraction`` (warm start).
@@ -277,7 +294,7 @@ class EquilibriumSolver:
         shift = 0.0
         forcing = opt.cg_forcing_max
         for newton in range(opt.max_newton + 1):
-            gnorm = math.sqrt(wp.utils.array_inner(self.gradient, self.gradient))
+            gnorm = math.sqrt(self.dot(self.gradient, self.gradient))
             report.residuals.append(gnorm)
             report.energies.append(energy)
             if not math.isfinite(gnorm):
@@ -296,12 +313,12 @@ class EquilibriumSolver:
                 its, negative = self.solve_linear(self.rhs, forcing)
                 report.cg_iterations += its
                 report.negative_curvature += int(negative)
-                slope = wp.utils.array_inner(self.gradient, self.direction)
+                slope = self.dot(self.gradient, self.direction)
                 if not slope < 0.0:
                     # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
                     wp.launch(linalg.apply_block_diagonal, dim=m.node_count, inputs=[self.block_inverse, self.rhs],
                               outputs=[self.direction], device=m.device)
-                    slope = wp.utils.array_inner(self.gradient, self.direction)
+                    slope = self.dot(self.gradient, self.direction)
                 step = self._line_search(x, tf, energy, gnorm, slope)
                 if step is not None:
                     break
@@ -362,7 +379,7 @@ class EquilibriumSolver:
                 if trial_energy <= energy + opt.armijo * alpha * slope:
                     return alpha, trial_energy
                 if trial_energy <= energy + roundoff and abs(alpha * slope) <= 1e3 * roundoff:
-                    trial_g = math.sqrt(wp.utils.array_inner(self.trial_gradient, self.trial_gradient))
+                    trial_g = math.sqrt(self.dot(self.trial_gradient, self.trial_gradient))
                     if trial_g < gnorm:
                         return alpha, trial_energy
             alpha *= 0.5

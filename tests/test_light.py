@@ -45,7 +45,7 @@ def test_fresh_material_attenuates_as_beer_lambert(device, direction):
     expected = np.exp(-s / L_B)
     assert np.all(np.isfinite(intensity))
     significant = expected >= 0.01
-    assert np.abs(intensity - expected)[significant].max() < 1e-9
+    assert np.abs(intensity - expected)[significant].max() < 1e-6  # float32 ray geometry
 
 
 def test_frozen_attenuation_ignores_bleaching(device):
@@ -54,8 +54,8 @@ def test_frozen_attenuation_ignores_bleaching(device):
     frozen = depth_for(model, (-1.0, 0.0, 0.0), state, photobleaching=False)
     bleached = depth_for(model, (-1.0, 0.0, 0.0), state)
     X = model.mesh.rest_positions
-    assert np.allclose(frozen, (15 - X[:, 0]) / L_B, atol=1e-9)
-    assert np.allclose(bleached, 0.3 * (15 - X[:, 0]) / L_B, atol=1e-9)
+    assert np.allclose(frozen, (15 - X[:, 0]) / L_B, atol=1e-6)
+    assert np.allclose(bleached, 0.3 * (15 - X[:, 0]) / L_B, atol=1e-6)
 
 
 def _power_balance_error(device, voxel):
@@ -146,7 +146,7 @@ def test_ray_casting_is_invariant_under_rigid_rotation(device, rng):
         d0 = depth_for(model, w, state)
         state.positions.assign(shape @ R.T + np.array([3.0, -4.0, 1.0]))
         d1 = depth_for(model, R @ w, state)
-        assert np.all(np.isfinite(d0)) and np.abs(d1 - d0).max() < 1e-8 * max(1.0, d0.max())
+        assert np.all(np.isfinite(d0)) and np.abs(d1 - d0).max() < 1e-5 * max(1.0, d0.max())  # float32 geometry
 
 
 def test_grazing_and_axial_light_are_finite_and_continuous(device):
@@ -155,9 +155,9 @@ def test_grazing_and_axial_light_are_finite_and_continuous(device):
     model = post(device, size=12.0, height=30.0)
     X = model.mesh.rest_positions
     along_face = np.exp(-depth_for(model, (-1.0, 0.0, 0.0)))  # runs along the y = +-6 faces
-    assert np.allclose(along_face, np.exp(-(6.0 - X[:, 0]) / L_B), atol=1e-12)
+    assert np.allclose(along_face, np.exp(-(6.0 - X[:, 0]) / L_B), atol=1e-6)
     axial = np.exp(-depth_for(model, (0.0, 0.0, -1.0)))  # runs along every vertical edge
-    assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-12)
+    assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-6)
 
 
 def test_lights_reject_bad_input():
@@ -272,4 +272,4 @@ def test_light_cpu_and_cuda_agree(rng):
     for device in ("cpu", "cuda:0"):
         model = post(device, height=30.0, centers=((0.0, 0.0),))
         out.append(depth_for(model, (-1.0, 0.2, -0.4), State(model, trans_fraction=trans)))
-    assert np.abs(out[0] - out[1]).max() < 1e-9
+    assert np.abs(out[0] - out[1]).max() < 1e-5

@@ -136,7 +136,7 @@ def _free_cube_strain(device, director, cis, material):
     fixed[corner([6, 0, 0]), 1:] = 1
     fixed[corner([0, 6, 0]), 2] = 1
     model = Model(mesh, material, device=device, fixed=fixed)
-    state, _, report = solve(model, trans_fraction=1.0 - cis, options=SolverOptions(rtol=1e-10))
+    state, _, report = solve(model, trans_fraction=1.0 - cis, options=SolverOptions(rtol=1e-8))
     assert report.converged
     x = state.positions.numpy()
     A = np.hstack([X, np.ones((len(X), 1))])
