@@ -204,6 +204,10 @@ def run(
         scene = load_scene(scene, overrides)
     elif overrides:
         scene = load_scene(scene.model_dump(mode="json", exclude_none=True), overrides)
+    if scene.simulation.model != "fem":
+        from lcewarp.reduced import run_reduced
+
+        return run_reduced(scene, device=device, out_dir=Path(out_dir or scene.output.dir), write_files=write_files, progress=progress)
     setup = build(scene, device)
     return _time_loop(setup, Path(out_dir or scene.output.dir), write_files, resume, progress)
 

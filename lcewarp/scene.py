@@ -21,6 +21,8 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from lcewarp.reduced.config import ReducedSection
+
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -165,6 +167,7 @@ class Scene(_Section):
     structures: list[StructureSection] = Field(min_length=1)
     lights: list[LightSection] = []
     output: OutputSection = OutputSection()
+    reduced: ReducedSection = ReducedSection()
 
     @model_validator(mode="after")
     def _geometry(self):

@@ -57,13 +57,13 @@ class ResultHeader:
 
 
 def _chunk(shape, itemsize, target=1 << 20):
-    """Chunks of one frame (or as many frames as fit in ~1 MB) along T."""
+    """One frame per chunk along T: every flushed frame writes its own chunks once. (Several frames
+    per chunk would recompress and reallocate the chunk at every flush and bloat the file.)"""
     per_frame = int(np.prod(shape)) * itemsize
-    frames = max(1, min(64, target // max(per_frame, 1)))
-    if per_frame > target:  # a frame larger than the target: split it along the node axis
+    if shape and per_frame > target:  # a very large frame: split it along the node axis
         rows = max(1, target // max(per_frame // shape[0], 1))
         return (1, min(rows, shape[0]), *shape[1:])
-    return (frames, *shape)
+    return (1, *shape)
 
 
 class ResultWriter:
@@ -117,7 +117,7 @@ class ResultWriter:
         for name, (shape, dtype) in series.items():
             f.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
-                chunks=_chunk(shape, np.dtype(dtype).itemsize) if shape else (1024,),
+                chunks=_chunk(shape, np.dtype(dtype).itemsize),
                 compression="gzip" if shape else None, compression_opts=1 if shape else None, shuffle=bool(shape),
             )
         c = f.create_group("checkpoint")
