@@ -133,7 +133,7 @@ def element_energy_gradient(
         F = reference_jacobian(x, xi) @ J0inv
         J = wp.determinant(F)
         I1 = wp.ddot(F, F)
-        a_nem = mat.nematic * (ONE - interpolate(nt, xi))
+        a_nem = mat.nematic * (ONE - mat.order_scale * interpolate(nt, xi))
         FQ = F @ Q
         W = isochoric_energy(I1, J, mat) + HALF * a_nem * wp.ddot(FQ, F)
         psiJ_vol = U1
@@ -228,7 +228,7 @@ def element_hessian(
             vol_g = volumetric_energy(J, mat)
             psi_J += vol_g[1]
             psi_JJ += vol_g[2]
-        a_nem = mat.nematic * (ONE - interpolate(nt, xi))
+        a_nem = mat.nematic * (ONE - mat.order_scale * interpolate(nt, xi))
         gA = Jt @ shape_grad_ref(a, xi)
         pA = TWO * (F @ gA)
         qA = cofF @ gA

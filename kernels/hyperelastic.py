@@ -5,9 +5,11 @@ Per unit reference volume (MPa = pJ/um^3)::
     W = U(J) + W_iso(Ibar) + W_nem
     U(J)     = kappa/2 (ln J)^2          (volumetric = 0, the model)     or kappa/2 (J - 1)^2 (= 1)
     W_iso    = -mu (Im - 3)/2 ln((Im - Ibar)/(Im - 3))   (Gent; Im <= 0 selects neo-Hookean mu/2 (Ibar - 3))
-    W_nem    = c_nem * n_c * (Q : E) = c_nem * n_c * (Q : C)/2      (Q traceless, so Q : I = 0)
+    W_nem    = c_nem * m * (Q : E) = c_nem * m * (Q : C)/2          (Q traceless, so Q : I = 0)
 
-with Ibar = J^(-2/3) I1, I1 = tr C, C = F^T F, c_nem = alpha * beta, n_c the cis fraction.
+with Ibar = J^(-2/3) I1, I1 = tr C, C = F^T F, c_nem = alpha * beta and m = 1 - s n_t the order
+lost: n_c = 1 - n_t by isomerization and, with thermal actuation, s = S(T)/S(T0) < 1 by heating
+(s = 1 at constant temperature, so m is the cis fraction n_c).
 The sign makes loss of order contract the material along the director: a free cube relaxes to
 E = -(c_nem n_c / (2 mu)) Q for small n_c.
 
@@ -27,7 +29,8 @@ class MaterialParams:
     kappa: wp.float64  # bulk modulus, MPa
     mu: wp.float64  # shear modulus, MPa
     Im: wp.float64  # Gent extensibility limit of Ibar; <= 0 means neo-Hookean (Im -> infinity)
-    nematic: wp.float64  # alpha * beta, MPa: strain-order coupling per unit cis fraction
+    nematic: wp.float64  # alpha * beta, MPa: strain-order coupling per unit order lost
+    order_scale: wp.float64  # thermal order S(T)/S(T0) of trans material (1 at the start temperature)
     volumetric: int  # 0: kappa/2 ln^2 J ; 1: kappa/2 (J - 1)^2
     mean_dilatation: int  # 1: U on the element's mean dilatation (locking-free); 0: U at each Gauss point
 

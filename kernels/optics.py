@@ -133,6 +133,10 @@ def march_optical_depth(
     bvh: wp.uint64,
     use_bvh: int,
     triangle_element: wp.array(dtype=wp.int32),
+    triangle_structure: wp.array(dtype=wp.int32),
+    node_structure: wp.array(dtype=wp.int32),
+    inter_shadowing: int,
+    self_shadowing: int,
     toward_light: wp.vec3,
     max_optical_depth: wp.float64,
     offset: float,
@@ -144,7 +148,9 @@ def march_optical_depth(
     The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
     doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
     float64. offset (um) moves the start of a BVH query off the surface just left; path_steps
-    counts the hexes and BVH hits of each ray.
+    counts the hexes and BVH hits of each ray. A BVH hit on another structure is followed only
+    with inter_shadowing, a hit on the ray's own structure only with self_shadowing; a hit that
+    is not followed is passed through (the query restarts beyond it).
     """
     i = wp.tid()
     w = toward_light
@@ -176,8 +182,10 @@ def march_optical_depth(
             if not q.result:
                 break
             p = start + q.t * w
-            element = triangle_element[q.face]
             steps += 1
+            same = triangle_structure[q.face] == node_structure[i]
+            if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
+                element = triangle_element[q.face]
     optical_depth[i] = depth
     path_steps[i] = steps
 

@@ -77,18 +77,32 @@ def lamp_pair(direction, intensity: float, half_angle: float = 1.0, on=None, nam
 class LightTransport:
     """Intensity (mW/cm^2) at every node from every light, through the deformed mesh.
 
-    shadowing: build the BVH over the boundary of all structures, so light that leaves
-    material and strikes material again (another post, or the same structure deformed into a
-    non-convex shape) is followed; without it a ray ends where it leaves its structure.
+    inter_shadowing: follow light that leaves a structure and strikes another one (posts
+    shadowing their neighbours); self_shadowing: follow light that leaves a structure and strikes
+    the same structure again (a non-convex or strongly bent shape). Either needs the BVH over the
+    boundary of all structures; with neither, no BVH is built and a ray ends where it leaves its
+    structure. ``shadowing=True`` is shorthand for both.
     photobleaching: attenuation from the current trans fraction (True) or frozen at the fresh
     value 1/l_B (False). max_optical_depth: rays stop beyond this depth: exp(-25) ~ 1e-11 of the
     incident light, which would change n_t by < 1e-7 over 10^4 s at 1000 mW/cm^2.
     """
 
-    def __init__(self, model, lights, shadowing: bool = True, photobleaching: bool = True, max_optical_depth: float = 25.0):
+    def __init__(
+        self,
+        model,
+        lights,
+        shadowing: bool | None = None,
+        photobleaching: bool = True,
+        max_optical_depth: float = 25.0,
+        inter_shadowing: bool = True,
+        self_shadowing: bool = True,
+    ):
+        if shadowing is not None:
+            inter_shadowing = self_shadowing = bool(shadowing)
         self.model = model
         self.lights = list(lights)
-        self.shadowing = shadowing
+        self.inter_shadowing = inter_shadowing
+        self.self_shadowing = self_shadowing
         self.photobleaching = photobleaching
         self.max_optical_depth = max_optical_depth
         n, e = model.node_count, model.element_count
@@ -99,7 +113,8 @@ class LightTransport:
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
-            self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles) if shadowing else None
+            needs_bvh = inter_shadowing or self_shadowing
+            self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles) if needs_bvh else None
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
@@ -138,7 +153,8 @@ class LightTransport:
                 inputs=[
                     self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
                     m.node_element_corner, self.attenuation, self.bvh.id if self.bvh is not None else 0,
-                    int(self.bvh is not None), m.triangle_element, wp.vec3(*self.lights[k].toward_light),
+                    int(self.bvh is not None), m.triangle_element, m.triangle_structure, m.structure_of_node,
+                    int(self.inter_shadowing), int(self.self_shadowing), wp.vec3(*self.lights[k].toward_light),
                     float(self.max_optical_depth), float(self.offset),
                 ],
                 outputs=[self.optical_depth[k], self.path_steps],

@@ -113,6 +113,7 @@ class Material:
         p.mu = wp.float64(self.mu)
         p.Im = wp.float64(-1.0 if self.Im == math.inf else self.Im)
         p.nematic = wp.float64(self.alpha * self.beta)
+        p.order_scale = wp.float64(1.0)
         p.volumetric = VOLUMETRIC_LAWS[self.volumetric]
         p.mean_dilatation = 1 if self.locking_free else 0
         return p

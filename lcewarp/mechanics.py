@@ -103,11 +103,30 @@ class EquilibriumSolver:
             self.cg_rel_tol = scalar()
             self.dot_result = scalar()
             self.energy_sum = scalar()
+        # Per-solver copy of the kernel constants: the thermal order scale changes with temperature.
+        self.material_params = model.material.kernel_params()
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graph = None
-        force_unit = model.material.mu * float(np.max(model.mesh.voxel_sizes)) ** 2
+        voxel = float(np.max(model.mesh.voxel_sizes))
+        # Round-off noise of the total energy (pJ): deformation gradients come from absolute
+        # coordinates, so each carries ~eps * extent / voxel of error, times the stiffest modulus
+        # that multiplies it (mu, the nematic coupling) and the volume.
+        extent = max(float(np.abs(model.mesh.rest_positions).max()), voxel)
+        volume = float(np.sum(model.mesh.voxel_sizes[model.mesh.structure_of_element] ** 3))
+        modulus = model.material.mu + model.material.alpha * model.material.beta
+        self.energy_noise = 100 * np.finfo(np.float64).eps * modulus * volume * extent / voxel
+        force_unit = model.material.mu * voxel**2
         # Below this |g| (uN) the configuration is an equilibrium whatever the load (round-off floor).
         self.absolute_tolerance = 1e-11 * force_unit * math.sqrt(max(model.free_dof_count, 1))
+
+    @property
+    def order_scale(self) -> float:
+        """Thermal order S(T)/S(T0) of trans material used by the nematic coupling (1: none)."""
+        return float(self.material_params.order_scale)
+
+    @order_scale.setter
+    def order_scale(self, value: float) -> None:
+        self.material_params.order_scale = wp.float64(value)
 
     # ---- energy, gradient, Hessian -------------------------------------------------------
     def energy_gradient(self, positions, trans_fraction, gradient=None) -> tuple[float, bool]:
@@ -122,7 +141,7 @@ class EquilibriumSolver:
         wp.launch(
             hex8.element_energy_gradient,
             dim=m.element_count,
-            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, m.material_params, with_grad],
+            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, with_grad],
             outputs=[self.element_energy, grad, self.invalid],
             device=m.device,
         )
@@ -147,7 +166,7 @@ class EquilibriumSolver:
         wp.launch(
             hex8.element_hessian,
             dim=m.element_count * 8,
-            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, m.material_params, m.element_blocks],
+            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, m.element_blocks],
             outputs=[self.values],
             device=m.device,
         )
@@ -365,20 +384,20 @@ class EquilibriumSolver:
     def _line_search(self, x, tf, energy: float, gnorm: float, slope: float):
         """Backtracking on the energy from step 1; returns (alpha, energy) or None.
 
-        Accepts Armijo decrease, or, when the energy change is at round-off level (near the
-        solution), a trial that still lowers the force residual without raising the energy
-        beyond round-off.
+        Accepts Armijo decrease, or, when the predicted decrease is below the energy's round-off
+        noise (near the solution), a trial that lowers the force residual without raising the
+        energy beyond that noise.
         """
         m, opt = self.model, self.options
         alpha = 1.0
-        roundoff = 1e-13 * max(abs(energy), 1e-30) + 1e-300
+        roundoff = max(1e-13 * abs(energy), self.energy_noise)
         for _ in range(opt.max_halvings):
             wp.launch(linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device)
             trial_energy, valid = self.energy_gradient(self.trial, tf, self.trial_gradient)
             if valid:
                 if trial_energy <= energy + opt.armijo * alpha * slope:
                     return alpha, trial_energy
-                if trial_energy <= energy + roundoff and abs(alpha * slope) <= 1e3 * roundoff:
+                if trial_energy <= energy + roundoff and abs(alpha * slope) <= roundoff:
                     trial_g = math.sqrt(self.dot(self.trial_gradient, self.trial_gradient))
                     if trial_g < gnorm:
                         return alpha, trial_energy

@@ -63,6 +63,8 @@ class Model:
             triangles, triangle_element = boundary_triangles(mesh)
             self.boundary_triangles = wp.array(triangles.reshape(-1), dtype=wp.int32)
             self.triangle_element = wp.array(triangle_element, dtype=wp.int32)
+            self.triangle_structure = wp.array(mesh.structure_of_element[triangle_element], dtype=wp.int32)
+            self.structure_of_node = wp.array(mesh.structure_of_node, dtype=wp.int32)
         self.material_params = self.material.kernel_params()
 
     @property

@@ -58,28 +58,11 @@ class Setup:
     effects: dict
 
 
-def resolve_effects(scene: Scene) -> dict:
-    """Which physics runs, and why: {effect: {"ran": bool, "why": str}}."""
-    e, lights = scene.effects, scene.lights
-    any_on = any(l.intensity > 0 for l in lights)
-    out = {
-        "mechanics": {"ran": e.mechanics, "why": "effects.mechanics" if not e.mechanics else "default"},
-        "light_transport": {"ran": any_on, "why": "at least one light with intensity > 0" if any_on else "no light is ever on"},
-        "photobleaching": {"ran": any_on and e.photobleaching, "why": "effects.photobleaching" + ("" if e.photobleaching else " = false: attenuation frozen at 1/l_B")},
-        "relaxation": {"ran": e.relaxation, "why": "effects.relaxation" + ("" if e.relaxation else " = false: tau = infinity")},
-        "temperature_dependence": {"ran": scene.material.tau == "arrhenius", "why": "material.tau = 'arrhenius'" if scene.material.tau == "arrhenius" else f"tau fixed at {scene.material.tau} s"},
-    }
-    if e.shadowing == "auto":
-        out["shadowing"] = {"ran": any_on, "why": "auto: BVH over all structures (inter-structure and self-shadowing)" if any_on else "auto: no light"}
-    else:
-        out["shadowing"] = {"ran": bool(e.shadowing) and any_on, "why": f"effects.shadowing = {str(e.shadowing).lower()}"}
-    return out
-
-
 def build(scene: Scene, device: str | None = None) -> Setup:
     """Scene -> mesh, model, lights and the time stepper (raises SceneError for what only shows
     at build time, e.g. a mesh too large for the device)."""
     from lcewarp.device import resolve_device
+    from lcewarp.effects import plan_effects, structure_geometry
     from lcewarp.geometry import build_hex_mesh, post_structure
     from lcewarp.light import DirectionalLight, lamp_pair
     from lcewarp.material import Material
@@ -111,12 +94,15 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         name = l.name or f"light{k}"
         on = [tuple(iv) for iv in l.on] if l.on is not None else None
         lights += lamp_pair(l.direction, l.intensity, l.half_angle, on, name) if l.lamp_pair else [DirectionalLight(l.direction, l.intensity, on, name)]
-    effects = resolve_effects(scene)
+    plan = plan_effects(scene, mesh, *structure_geometry(mesh))
+    effects = plan.decisions
     simulation = Simulation(
-        model, lights, temperature=sim.temperature, mechanics=scene.effects.mechanics,
-        shadowing=effects["shadowing"]["ran"], photobleaching=scene.effects.photobleaching,
-        relaxation=scene.effects.relaxation, coupling=sim.coupling, solver_options=SolverOptions(rtol=sim.rtol),
-        tau_reference=m.tau_reference,
+        model, lights, temperature=sim.temperature, mechanics=plan.ran("mechanics"),
+        inter_shadowing=plan.ran("inter_shadowing"), self_shadowing=plan.ran("self_shadowing"),
+        photobleaching=plan.ran("photobleaching"), relaxation=plan.ran("relaxation"), coupling=sim.coupling,
+        solver_options=SolverOptions(rtol=sim.rtol), tau_reference=m.tau_reference,
+        temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
+        skip_steady=plan.ran("skip_steady"),
     )
     rest_centers = np.array([s.center for s in scene.structures], dtype=np.float64)
     return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects)

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from lcewarp.effects import EffectsSection
 from lcewarp.reduced.config import ReducedSection
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -47,11 +48,24 @@ class SimulationSection(_Section):
     device: str = Field("auto", pattern=r"^(auto|cpu|cuda|cuda:\d+)$")
     coupling: Literal["split", "predictor-corrector"] = "split"
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6  # relative force residual of each equilibrium
+    # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.
+    temperature_schedule: list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None = None
 
     @model_validator(mode="after")
     def _dt_within_duration(self):
         if self.dt > self.duration:
             raise ValueError(f"dt = {self.dt} s must not exceed duration = {self.duration} s")
+        sched = self.temperature_schedule
+        if sched:
+            if any(b[0] <= a[0] for a, b in zip(sched, sched[1:])):
+                raise ValueError("temperature_schedule times must increase strictly")
+            from lcewarp.effects import T_NEMATIC_ISOTROPIC, temperature_at
+
+            if temperature_at(sched, self.temperature, 0.0) >= T_NEMATIC_ISOTROPIC:
+                raise ValueError(
+                    f"temperature_schedule must start below T_NI = {T_NEMATIC_ISOTROPIC} degC (the thermal order "
+                    "loss is measured from the start temperature)"
+                )
         return self
 
 
@@ -73,11 +87,6 @@ class MaterialSection(_Section):
         return v
 
 
-class EffectsSection(_Section):
-    mechanics: bool = True
-    relaxation: bool = True
-    photobleaching: bool = True
-    shadowing: Union[bool, Literal["auto"]] = "auto"
 
 
 class DirectorAngles(_Section):

@@ -1,33 +1,45 @@
-"""The coupled time step: light from the current shape and chemistry, isomerization over the
-step, then mechanical equilibrium for the new cis field.
+"""The coupled time step, assembled from the effects a scene calls for.
 
-Two couplings:
+One sub-step reads like a sentence: light from the current shape and chemistry, isomerization
+over the step, then mechanical equilibrium for the new order field. Each stage is skipped when
+its effect is off or when nothing it depends on changed:
+
+- light: no kernel while every light is off; optical depths recomputed only after the shape or
+  the chemistry changed;
+- chemistry: no kernel in the dark without relaxation (nothing changes), and none once the
+  structure has relaxed to rest (``skip_steady``; the skipped dark time is applied exactly, in one
+  kernel, when a light comes back on);
+- mechanics: no solve when neither the trans fraction nor the temperature changed.
+
+Couplings:
 
 - ``split`` (first order in dt): I(t_n) from (x_n, n_t,n); n_t,n+1 with I(t_n) held over the
   step; x_n+1 = equilibrium(n_t,n+1).
 - ``predictor-corrector`` (second order): the split step gives a prediction (x*, n_t*); the light
-  I* through it; n_t,n+1 from n_t,n with the mean (I(t_n) + I*) / 2 held over the step (the
-  exponential integrator is exact for constant I and second order for I linear in time);
-  x_n+1 = equilibrium(n_t,n+1). Twice the light and mechanics work of ``split``.
+  I* through it; n_t,n+1 from n_t,n with the mean (I(t_n) + I*) / 2 held over the step; x_n+1 =
+  equilibrium(n_t,n+1). Twice the light and mechanics work of ``split``.
 
-Steps are cut at light switching times so that every sub-step sees constant lights. A sub-step
-whose equilibrium solve fails is halved (up to ``max_subdivisions`` times) and the event logged;
-beyond that the run stops with :class:`StepFailed` naming the time, dt and structure.
+Steps are cut at light switching times. A sub-step whose equilibrium fails is halved (up to
+``max_subdivisions`` times, logged); beyond that :class:`StepFailed` names the time, dt and the
+structure with the largest residual.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
 from lcewarp.chemistry import Isomerization
+from lcewarp.effects import order_parameter, temperature_at
 from lcewarp.kernels.isomerization import average_fields
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 
 COUPLINGS = ("split", "predictor-corrector")
+REST_CIS_TOLERANCE = 1e-6  # below this cis fraction everywhere, a dark structure is at rest
 
 
 class StepFailed(RuntimeError):
@@ -36,22 +48,30 @@ class StepFailed(RuntimeError):
 
 @dataclass
 class StepLog:
-    """What happened during a run: sub-steps taken, subdivisions, solver work."""
+    """What happened during a run: sub-steps, skipped work, subdivisions, solver effort."""
 
     substeps: int = 0
     subdivisions: list = field(default_factory=list)
     newton_iterations: int = 0
     cg_iterations: int = 0
     mechanics_solves: int = 0
+    light_updates: int = 0
+    chemistry_steps: int = 0
+    steady_skips: int = 0
+
+    def as_dict(self) -> dict:
+        return {k: (v if not isinstance(v, list) else [list(x) for x in v]) for k, v in self.__dict__.items()}
 
 
 class Simulation:
     """Advances a :class:`State` of a model under lights.
 
-    temperature: degC (sets tau when material.tau = "arrhenius"); mechanics: solve for the shape
-    (False: optics and chemistry only); shadowing, photobleaching: see LightTransport;
-    relaxation: thermal cis-to-trans relaxation (False: tau = infinity); coupling: 'split' or
-    'predictor-corrector'; tau_reference: tau at 60 C for the Arrhenius law, s.
+    temperature: start temperature, degC; temperature_schedule: [(t s, T degC), ...] piecewise
+    linear (None: constant); mechanics: solve for the shape; inter_shadowing, self_shadowing,
+    photobleaching: see LightTransport; relaxation: thermal relaxation (False: tau = infinity);
+    temperature_dependence: tau(T) by Arrhenius (material.tau = "arrhenius"); thermal_actuation:
+    bulk order loss S(T)/S(T0) as the temperature changes; skip_steady: see module docstring;
+    coupling: 'split' | 'predictor-corrector'; tau_reference: tau at 60 C (s).
     """
 
     def __init__(
@@ -60,45 +80,79 @@ class Simulation:
         lights,
         temperature: float = 60.0,
         mechanics: bool = True,
-        shadowing: bool = True,
+        shadowing: bool | None = None,
         photobleaching: bool = True,
         relaxation: bool = True,
         coupling: str = "split",
         solver_options: SolverOptions | None = None,
         tau_reference: float = 120.0,
         max_subdivisions: int = 5,
+        inter_shadowing: bool = True,
+        self_shadowing: bool = True,
+        temperature_schedule=None,
+        thermal_actuation: bool = False,
+        skip_steady: bool = True,
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
+        if shadowing is not None:
+            inter_shadowing = self_shadowing = bool(shadowing)
         self.model = model
         self.coupling = coupling
         self.max_subdivisions = max_subdivisions
-        material = model.material
-        tau = material.relaxation_time(temperature, tau_reference) if relaxation else float("inf")
-        self.light = LightTransport(model, lights, shadowing=shadowing, photobleaching=photobleaching)
-        self.chemistry = Isomerization(model, tau, material.excitation_per_intensity)
+        self.temperature = temperature
+        self.temperature_schedule = temperature_schedule
+        self.thermal_actuation = thermal_actuation
+        self.relaxation = relaxation
+        self.tau_reference = tau_reference
+        self.skip_steady = skip_steady
+        self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
+        self.light = LightTransport(model, lights, photobleaching=photobleaching,
+                                    inter_shadowing=inter_shadowing, self_shadowing=self_shadowing)
+        self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
         self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
         self.log = StepLog()
+        self._dark_time = 0.0  # skipped dark time not yet applied to the trans fraction, s
+        self._max_cis_bound = math.inf  # upper bound of the cis fraction while dark, or inf
+        self._solved_order_scale = None
+        self._shape_current = mechanics is False  # the first step solves once, whatever the start
         with wp.ScopedDevice(model.device):
             self._intensity_start = wp.zeros(model.node_count, dtype=wp.float64)
             self._trans_start = wp.zeros(model.node_count, dtype=wp.float64)
             self._positions_start = wp.zeros(model.node_count, dtype=wp.vec3d)
+            self._zero_intensity = wp.zeros(model.node_count, dtype=wp.float64)
 
     @property
     def lights(self):
         return self.light.lights
 
+    def temperature_now(self, t: float) -> float:
+        return temperature_at(self.temperature_schedule, self.temperature, t)
+
+    def _relaxation_time(self, t: float) -> float:
+        if not self.relaxation:
+            return math.inf
+        return self.model.material.relaxation_time(self.temperature_now(t), self.tau_reference)
+
+    def _order_scale(self, t: float) -> float:
+        if not self.thermal_actuation or self._order_reference <= 0.0:
+            return 1.0
+        return order_parameter(self.temperature_now(t)) / self._order_reference
+
     def breakpoints(self, t0: float, t1: float) -> list[float]:
-        """Light switching times strictly inside (t0, t1)."""
-        times = sorted({b for light in self.lights for b in light.breakpoints() if t0 < b < t1})
-        return times
+        """Light switching and temperature-schedule times strictly inside (t0, t1)."""
+        times = {b for light in self.lights for b in light.breakpoints() if t0 < b < t1}
+        if self.temperature_schedule:
+            times |= {p[0] for p in self.temperature_schedule if t0 < p[0] < t1}
+        return sorted(times)
 
     def update_light(self, state, t: float | None = None) -> list[int]:
         """state.intensity for the current shape and chemistry at time t (default state.time)."""
+        self._apply_dark_time(state)
         return self.light.update(state, state.time if t is None else t)
 
     def step(self, state, dt: float) -> None:
-        """Advance state by dt (s), cutting at light switches and subdividing failed sub-steps."""
+        """Advance state by dt (s), cutting at switches and subdividing failed sub-steps."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         t_end = state.time + dt
@@ -109,6 +163,8 @@ class Simulation:
         state.time = t_end
 
     def _advance_robust(self, state, dt: float, depth: int) -> None:
+        if self.light.lights_on(state.time + 0.5 * dt):
+            self._apply_dark_time(state)
         wp.copy(self._trans_start, state.trans_fraction)
         wp.copy(self._positions_start, state.positions)
         try:
@@ -118,10 +174,9 @@ class Simulation:
             wp.copy(state.positions, self._positions_start)
             self.light.invalidate()
             if depth >= self.max_subdivisions:
-                worst = self._worst_structure(state)
                 raise StepFailed(
                     f"equilibrium solve failed at t = {state.time:.6g} s with dt = {dt:.3g} s after {depth} "
-                    f"subdivisions (structure {worst!r}): {err}"
+                    f"subdivisions (structure {self._worst_structure(state)!r}): {err}"
                 ) from err
             self.log.subdivisions.append((state.time, dt, str(err)))
             t0 = state.time
@@ -140,37 +195,73 @@ class Simulation:
         np.add.at(per, self.model.mesh.structure_of_node, g * g)
         return self.model.mesh.names[int(np.argmax(per))]
 
-    def _equilibrate(self, state) -> None:
+    def _equilibrate(self, state, t: float) -> None:
         if self.solver is None:
             return
+        self.solver.order_scale = self._order_scale(t)
         report = self.solver.solve(state)
+        self._solved_order_scale = self.solver.order_scale
+        self._shape_current = True
         self.log.mechanics_solves += 1
         self.log.newton_iterations += report.newton_iterations
         self.log.cg_iterations += report.cg_iterations
 
+    def _advance_chemistry(self, state, intensity, dt: float, t: float, source=None) -> None:
+        self.chemistry.relaxation_rate = 0.0 if math.isinf(tau := self._relaxation_time(t)) else 1.0 / tau
+        self.chemistry.advance(source if source is not None else state.trans_fraction, intensity, dt,
+                               out=state.trans_fraction if source is not None else None)
+        self.log.chemistry_steps += 1
+        self.light.invalidate()
+        self._shape_current = self.solver is None
+
+    def _apply_dark_time(self, state) -> None:
+        """Apply the relaxation of skipped dark steps exactly (one kernel, I = 0)."""
+        if self._dark_time > 0.0:
+            settled = self._shape_current
+            self._advance_chemistry(state, self._zero_intensity, self._dark_time, state.time)
+            self._dark_time = 0.0
+            # The cis fraction was below REST_CIS_TOLERANCE: the solved shape is still at rest.
+            self._shape_current = settled
+
     def _substep(self, state, dt: float) -> None:
         t_mid = state.time + 0.5 * dt
         self.log.substeps += 1
-        on = self.light.update(state, t_mid)
-        if self.coupling == "split" or not on:
-            self.chemistry.advance(state.trans_fraction, state.intensity, dt)
-            self.light.invalidate()
-            self._equilibrate(state)
+        on = self.light.lights_on(t_mid)
+        temperature_changes = self.thermal_actuation and self._order_scale(state.time + dt) != self._solved_order_scale
+        if not on:
+            settled = self._shape_current and not temperature_changes
+            if settled and not self.relaxation:
+                self.log.steady_skips += 1  # dark, no relaxation: nothing changes
+                return
+            if settled and self.skip_steady and self._max_cis_bound < REST_CIS_TOLERANCE:
+                self._dark_time += dt  # at rest: defer the (exact) relaxation
+                self._max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
+                self.log.steady_skips += 1
+                return
+            if self.relaxation:
+                if not math.isfinite(self._max_cis_bound):
+                    self._max_cis_bound = float(1.0 - state.trans_fraction.numpy().min())
+                self._advance_chemistry(state, self._zero_intensity, dt, t_mid)
+                self._max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
+            self._equilibrate(state, state.time + dt)
+            return
+        self._max_cis_bound = math.inf
+        self.light.update(state, t_mid)
+        self.log.light_updates += 1
+        if self.coupling == "split":
+            self._advance_chemistry(state, state.intensity, dt, t_mid)
+            self._equilibrate(state, state.time + dt)
             self.light.invalidate()
             return
         # Predictor-corrector: predict with I(t_n), correct with the mean of I(t_n) and I(t_n+1*).
         wp.copy(self._intensity_start, state.intensity)
-        self.chemistry.advance(state.trans_fraction, state.intensity, dt)
-        self.light.invalidate()
-        self._equilibrate(state)
+        self._advance_chemistry(state, state.intensity, dt, t_mid)
+        self._equilibrate(state, state.time + dt)
         self.light.invalidate()
         self.light.update(state, t_mid)
-        wp.launch(
-            average_fields, dim=self.model.node_count, inputs=[self._intensity_start, state.intensity],
-            outputs=[state.intensity], device=self.model.device,
-        )
-        self.chemistry.advance(self._trans_start, state.intensity, dt, out=state.trans_fraction)
+        self.log.light_updates += 1
+        wp.launch(average_fields, dim=self.model.node_count, inputs=[self._intensity_start, state.intensity],
+                  outputs=[state.intensity], device=self.model.device)
+        self._advance_chemistry(state, state.intensity, dt, t_mid, source=self._trans_start)
+        self._equilibrate(state, state.time + dt)
         self.light.invalidate()
-        self._equilibrate(state)
-        self.light.invalidate()
-

@@ -1,0 +1,261 @@
+"""Which physics a scene calls for: the effect plan, with the reason for every decision.
+
+Effects and their switches ([effects] in a scene; "auto" lets the rules below decide):
+
+- mechanics: quasi-static equilibrium every step (false: optics and chemistry only).
+- light_transport: attenuation through the structures; off while every light is off.
+- photobleaching: attenuation follows the trans fraction (false: frozen at 1/l_B).
+- inter_shadowing ("shadowing"): light leaving one structure and striking another (BVH).
+  auto: on only if some structure, anywhere within its reachable region (rest box grown by a
+  bound on its deflection), lies on a ray towards a light from another structure's region.
+- self_shadowing: light leaving a structure and striking it again. auto: on for a non-convex
+  structure (jointed shapes, meshes) and for posts that can tilt far enough that their upper part
+  overhangs their lower part as seen from a light (tilt bound > 90 deg - light elevation).
+- relaxation: thermal cis-to-trans relaxation (false: tau = infinity).
+- temperature_dependence: tau(T) from the Arrhenius fit (material.tau = "arrhenius").
+- thermal_actuation: bulk order loss S(T)/S(T0) when the temperature changes during the run
+  (simulation.temperature_schedule); auto: on iff the schedule changes the temperature.
+- skip_steady: while every light is off and the cis fraction has relaxed below 1e-6 everywhere
+  (so the shape is at rest within 1e-6 of the largest deflection), dark steps launch no kernels;
+  the skipped relaxation is applied exactly, in one step, when a light comes back on.
+- light_schedule: steps are cut at the lights' switching times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+Auto = Union[bool, Literal["auto"]]
+
+
+class EffectsSection(BaseModel):
+    """[effects]: switches for the physics of a scene (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    mechanics: bool = True
+    relaxation: bool = True
+    photobleaching: bool = True
+    shadowing: Auto = "auto"  # inter-structure shadowing (BVH)
+    self_shadowing: Auto = "auto"
+    thermal_actuation: Auto = "auto"
+    skip_steady: bool = True
+
+
+@dataclass
+class EffectPlan:
+    """Resolved effects: decisions[name] = {"ran": bool, "why": str}."""
+
+    decisions: dict = field(default_factory=dict)
+
+    def ran(self, name: str) -> bool:
+        return bool(self.decisions[name]["ran"])
+
+    def set(self, name: str, ran: bool, why: str) -> None:
+        self.decisions[name] = {"ran": bool(ran), "why": why}
+
+
+# Largest free strain of fully isomerized material per unit beta: alpha / (2 mu) * max|Q| * 1.5
+# (shear of an oblique director included): bounds the curvature of a post.
+def tilt_bound(size: float, height: float, alpha_ratio: float, beta: float) -> float:
+    """Upper bound (rad) of the tilt of a post's axis: curvature <= 2 eps / size over the height,
+    plus the shear tilt 2 eps, eps = 1.5 alpha beta / (2 mu) the largest free strain."""
+    eps = 1.5 * alpha_ratio * beta / 2.0
+    return min(math.pi, 2.0 * eps * height / size + 2.0 * eps)
+
+
+def _light_elevation(direction) -> float:
+    """Angle (rad) of the ray towards the light above the horizontal (0 = horizontal light)."""
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    return math.asin(min(1.0, max(-1.0, -d[2])))
+
+
+def reachable_boxes(mesh, tilt: np.ndarray) -> np.ndarray:
+    """(P, 2, 3) rest bounding box of each structure grown by its deflection bound, um."""
+    P = mesh.structure_count
+    lo = np.full((P, 3), np.inf)
+    hi = np.full((P, 3), -np.inf)
+    for k in range(3):
+        np.minimum.at(lo[:, k], mesh.structure_of_node, mesh.rest_positions[:, k])
+        np.maximum.at(hi[:, k], mesh.structure_of_node, mesh.rest_positions[:, k])
+    height = hi[:, 2] - lo[:, 2]
+    grow = height * np.minimum(1.0, np.sin(np.minimum(tilt, math.pi / 2)) + 0.05)
+    lo = lo - np.stack([grow, grow, 0.1 * height], axis=1)
+    hi = hi + np.stack([grow, grow, 0.1 * height], axis=1)
+    return np.stack([lo, hi], axis=1)
+
+
+def structures_can_shade_each_other(boxes: np.ndarray, toward_light: np.ndarray) -> bool:
+    """Whether a ray towards the light from inside one box can reach another box.
+
+    Conservative (never says no when yes): each box is replaced by its bounding sphere; a ray
+    from sphere A along u reaches sphere B if B lies ahead of A along u and their centres are
+    closer than the sum of radii across u.
+    """
+    u = toward_light / np.linalg.norm(toward_light)
+    centre = boxes.mean(axis=1)
+    radius = 0.5 * np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1)
+    P = len(centre)
+    if P < 2:
+        return False
+    along = centre @ u
+    across = centre - along[:, None] * u[None, :]
+    order = np.argsort(along)
+    # Pairs (a, b) with b ahead of a (towards the light) by more than -(ra + rb), close across u.
+    for start in range(0, P, 512):
+        a = order[start : start + 512]
+        d_across = np.linalg.norm(across[a][:, None, :] - across[None, :, :], axis=2)
+        ahead = along[None, :] - along[a][:, None] > -(radius[a][:, None] + radius[None, :])
+        close = d_across < radius[a][:, None] + radius[None, :]
+        hit = ahead & close
+        hit[np.arange(len(a)), a] = False
+        if hit.any():
+            return True
+    return False
+
+
+def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, float]]) -> EffectPlan:
+    """Decide the effects of a scene for its built mesh.
+
+    convex[s]: whether structure s is convex at rest (posts of convex section); post_dims[s]:
+    (size, height) um used for the tilt bound.
+    """
+    e = scene.effects
+    plan = EffectPlan()
+    lights = scene.lights
+    any_on = any(l.intensity > 0 for l in lights)
+    plan.set("mechanics", e.mechanics, "default" if e.mechanics else "effects.mechanics = false: optics and chemistry only")
+    plan.set("light_transport", any_on, "a light with intensity > 0" if any_on else "no light is ever on")
+    plan.set("photobleaching", any_on and e.photobleaching,
+             "attenuation follows the trans fraction" if e.photobleaching else "effects.photobleaching = false: attenuation frozen at 1/l_B")
+    plan.set("relaxation", e.relaxation, "thermal cis-to-trans relaxation" if e.relaxation else "effects.relaxation = false: tau = infinity")
+    arr = scene.material.tau == "arrhenius"
+    plan.set("temperature_dependence", arr, "material.tau = 'arrhenius'" if arr else f"tau fixed at {scene.material.tau} s")
+    schedule = scene.simulation.temperature_schedule
+    varies = bool(schedule) and len({T for _, T in schedule} | {scene.simulation.temperature}) > 1
+    if e.thermal_actuation == "auto":
+        plan.set("thermal_actuation", varies, "auto: the temperature schedule changes the temperature" if varies
+                 else "auto: constant stage temperature (its order loss is part of the rest state)")
+    else:
+        plan.set("thermal_actuation", bool(e.thermal_actuation), f"effects.thermal_actuation = {str(e.thermal_actuation).lower()}")
+    plan.set("light_schedule", any(l.on is not None for l in lights), "steps cut at light switches")
+    plan.set("skip_steady", e.skip_steady, "dark, relaxed steps launch no kernels" if e.skip_steady else "effects.skip_steady = false")
+
+    material = scene.material
+    tilts = np.array([tilt_bound(size, height, material.alpha_ratio, material.beta) for size, height in post_dims])
+    from lcewarp.light import lamp_pair
+
+    directions = []
+    for l in lights:
+        if l.intensity <= 0:
+            continue
+        pair = lamp_pair(l.direction, 1.0, l.half_angle) if l.lamp_pair else None
+        directions += [np.asarray(x.direction) for x in pair] if pair else [np.asarray(l.direction, float)]
+
+    # Inter-structure shadowing.
+    if e.shadowing == "auto":
+        if not any_on:
+            plan.set("inter_shadowing", False, "auto: no light")
+        elif mesh.structure_count < 2:
+            plan.set("inter_shadowing", False, "auto: a single structure")
+        else:
+            boxes = reachable_boxes(mesh, tilts)
+            meet = any(structures_can_shade_each_other(boxes, -d) for d in directions)
+            plan.set("inter_shadowing", meet, "auto: some structure lies on a ray towards a light from another" if meet
+                     else "auto: no ray towards a light from any structure's reachable region meets another structure")
+    else:
+        plan.set("inter_shadowing", bool(e.shadowing) and any_on, f"effects.shadowing = {str(e.shadowing).lower()}")
+
+    # Self-shadowing.
+    if e.self_shadowing == "auto":
+        if not any_on:
+            plan.set("self_shadowing", False, "auto: no light")
+        elif not all(convex):
+            plan.set("self_shadowing", True, "auto: a non-convex structure")
+        else:
+            elevation = max(_light_elevation(d) for d in directions)
+            overhang = bool(np.any(tilts > math.pi / 2 - elevation))
+            plan.set("self_shadowing", overhang,
+                     f"auto: posts can tilt up to {math.degrees(tilts.max()):.0f} deg and the light rises {math.degrees(elevation):.0f} deg: "
+                     + ("an upper part can overhang the lower one" if overhang else "no part can overhang another along a ray"))
+    else:
+        plan.set("self_shadowing", bool(e.self_shadowing) and any_on, f"effects.self_shadowing = {str(e.self_shadowing).lower()}")
+    return plan
+
+
+# Thermal order: Haller's law S(T) = (1 - T/T_NI)^b (kelvin) below T_NI, 0 above [lcewarp assumption].
+T_NEMATIC_ISOTROPIC = 92.0  # degC, SPEC
+HALLER_EXPONENT = 0.25
+
+
+def order_parameter(temperature: float) -> float:
+    """Nematic order S(T) relative to perfect order (Haller's law), dimensionless."""
+    t, t_ni = temperature + 273.15, T_NEMATIC_ISOTROPIC + 273.15
+    return (1.0 - t / t_ni) ** HALLER_EXPONENT if t < t_ni else 0.0
+
+
+def temperature_at(schedule, start_temperature: float, t: float) -> float:
+    """Stage temperature (degC) at time t (s): piecewise linear through the schedule points."""
+    if not schedule:
+        return start_temperature
+    times = np.array([p[0] for p in schedule], float)
+    temps = np.array([p[1] for p in schedule], float)
+    return float(np.interp(t, times, temps))
+
+
+def _cross2(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _hull_2d(points: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise vertices) of 2D points, Andrew's monotone chain."""
+    pts = np.unique(points, axis=0)
+    if len(pts) < 3:
+        return pts
+
+    def half(seq):
+        out = []
+        for p in seq:
+            while len(out) >= 2 and _cross2(out[-1] - out[-2], p - out[-2]) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def structure_geometry(mesh) -> tuple[list[bool], list[tuple[float, float]]]:
+    """Per structure: whether it is convex at rest (a vertical prism whose voxel section holds
+    every cell centre inside its convex hull), and (size, height) um (smaller horizontal extent,
+    vertical extent) for the tilt bound."""
+    centres = mesh.rest_positions[mesh.hexes].mean(axis=1)
+    convex, dims = [], []
+    for s in range(mesh.structure_count):
+        c = centres[mesh.element_offsets[s] : mesh.element_offsets[s + 1]]
+        v = float(mesh.voxel_sizes[s])
+        ijk = np.round((c - c.min(axis=0)) / v).astype(np.int64)
+        lo, hi = mesh.rest_positions[mesh.structure_of_node == s].min(axis=0), mesh.rest_positions[mesh.structure_of_node == s].max(axis=0)
+        dims.append((float(min(hi[0] - lo[0], hi[1] - lo[1])), float(hi[2] - lo[2])))
+        layers = np.unique(ijk[:, 2])
+        section = {tuple(x) for x in ijk[ijk[:, 2] == layers[0]][:, :2]}
+        prism = all({tuple(x) for x in ijk[ijk[:, 2] == k][:, :2]} == section for k in layers)
+        if not prism:
+            convex.append(False)
+            continue
+        sec = np.array(sorted(section), dtype=np.float64)
+        hull = _hull_2d(sec)
+        if len(hull) < 3:
+            convex.append(True)
+            continue
+        gi, gj = np.meshgrid(np.arange(sec[:, 0].min(), sec[:, 0].max() + 1), np.arange(sec[:, 1].min(), sec[:, 1].max() + 1), indexing="ij")
+        grid = np.stack([gi.ravel(), gj.ravel()], axis=1)
+        edges = np.roll(hull, -1, axis=0) - hull
+        inside = np.all(edges[None, :, 0] * (grid[:, None, 1] - hull[None, :, 1]) - edges[None, :, 1] * (grid[:, None, 0] - hull[None, :, 0]) >= -1e-9, axis=1)
+        convex.append(int(inside.sum()) == len(sec))
+    return convex, dims
