@@ -45,3 +45,19 @@ def advance_trans_fraction(
 def average_fields(a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
     i = wp.tid()
     out[i] = wp.float64(0.5) * (a[i] + b[i])
+
+
+@wp.kernel(enable_backward=False)
+def split_error_estimate(
+    trans: wp.array(dtype=wp.float64),
+    intensity_now: wp.array(dtype=wp.float64),
+    intensity_before: wp.array(dtype=wp.float64),
+    gamma_per_intensity: wp.float64,
+    dt: wp.float64,
+    out: wp.array(dtype=wp.float64),
+):
+    """out[0] = max_i dt/2 Gamma n_t |I_now - I_before|: the first-order term a split step drops by
+    holding the intensity of the step's start (an estimate of the local error in n_t)."""
+    i = wp.tid()
+    e = wp.float64(0.5) * dt * gamma_per_intensity * trans[i] * wp.abs(intensity_now[i] - intensity_before[i])
+    wp.atomic_max(out, 0, e)

@@ -12,17 +12,28 @@ def _run(args) -> int:
     from lcewarp.scene import load_scene
 
     scene = load_scene(args.scene, args.set)
+    from lcewarp.simulation import StepFailed
+
     try:
         result = run(scene, device=args.device, out_dir=args.out, resume=args.resume, progress=not args.quiet)
     except RunInterrupted as stop:
         print(f"interrupted: {stop}; {len(stop.result.time)} frames kept; continue with --resume", file=sys.stderr)
         return 130
+    except StepFailed as err:
+        print(f"lcewarp: the run stopped: {err}", file=sys.stderr)
+        return 1
     ran = ", ".join(k for k, v in result.effects.items() if v["ran"])
     skipped = ", ".join(f"{k} ({v['why']})" for k, v in result.effects.items() if not v["ran"])
     print(f"{result.name}: {len(result.time)} frames, {result.wall_time:.1f} s wall on {result.device}")
     print(f"  ran: {ran}" + (f"; not run: {skipped}" if skipped else ""))
-    if result.log is not None and result.log.subdivisions:
-        print(f"  {len(result.log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")
+    log = result.log
+    if log is not None and log.subdivisions:
+        print(f"  {len(log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")
+    if log is not None and log.step_warnings:
+        t, dt, e = max(log.step_warnings, key=lambda w: w[2])
+        print(f"  warning: dt = {dt:g} s may be too large: the light changed so fast that a step's n_t error is "
+              f"estimated at {e:.3f} (t = {t:g} s, {len(log.step_warnings)} step(s) above {0.02}); try a smaller "
+              "simulation.dt or coupling = \"predictor-corrector\"", file=sys.stderr)
     for kind, path in result.files.items():
         for p in path if isinstance(path, list) else [path]:
             print(f"  {kind}: {p}")
@@ -106,9 +117,10 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("result", type=_existing_file)
     x.set_defaults(func=_export_xdmf)
 
-    from lcewarp import tracking_cli
+    from lcewarp import study, tracking_cli
 
     tracking_cli.register(sub)
+    study.register(sub)
     return p
 
 

@@ -34,12 +34,13 @@ import warp as wp
 
 from lcewarp.chemistry import Isomerization
 from lcewarp.effects import order_parameter, temperature_at
-from lcewarp.kernels.isomerization import average_fields
+from lcewarp.kernels.isomerization import average_fields, split_error_estimate
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 
 COUPLINGS = ("split", "predictor-corrector")
 REST_CIS_TOLERANCE = 1e-6  # below this cis fraction everywhere, a dark structure is at rest
+STEP_ERROR_WARNING = 0.02  # estimated local error of n_t per step above which dt is called too large
 
 
 class StepFailed(RuntimeError):
@@ -58,6 +59,10 @@ class StepLog:
     light_updates: int = 0
     chemistry_steps: int = 0
     steady_skips: int = 0
+    min_jacobian: float = 1.0  # smallest det F met after any equilibrium solve
+    energy_increases: int = 0  # equilibrium solves whose energy rose between iterations (beyond round-off)
+    max_step_error: float = 0.0  # largest estimated local n_t error of a split step
+    step_warnings: list = field(default_factory=list)  # (t s, dt s, estimate) where dt looked too large
 
     def as_dict(self) -> dict:
         return {k: (v if not isinstance(v, list) else [list(x) for x in v]) for k, v in self.__dict__.items()}
@@ -92,6 +97,7 @@ class Simulation:
         temperature_schedule=None,
         thermal_actuation: bool = False,
         skip_steady: bool = True,
+        check_jacobian: bool = True,
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
@@ -106,6 +112,8 @@ class Simulation:
         self.relaxation = relaxation
         self.tau_reference = tau_reference
         self.skip_steady = skip_steady
+        self.check_jacobian = check_jacobian
+        self._previous_dt = None  # dt of the last lit split step (for the step-error estimate)
         self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
         self.light = LightTransport(model, lights, photobleaching=photobleaching,
                                     inter_shadowing=inter_shadowing, self_shadowing=self_shadowing)
@@ -118,6 +126,8 @@ class Simulation:
         self._shape_current = mechanics is False  # the first step solves once, whatever the start
         with wp.ScopedDevice(model.device):
             self._intensity_start = wp.zeros(model.node_count, dtype=wp.float64)
+            self._intensity_previous = wp.zeros(model.node_count, dtype=wp.float64)
+            self._step_error = wp.zeros(1, dtype=wp.float64)
             self._trans_start = wp.zeros(model.node_count, dtype=wp.float64)
             self._positions_start = wp.zeros(model.node_count, dtype=wp.vec3d)
             self._zero_intensity = wp.zeros(model.node_count, dtype=wp.float64)
@@ -202,7 +212,12 @@ class Simulation:
         report = self.solver.solve(state)
         self._solved_order_scale = self.solver.order_scale
         self._shape_current = True
+        if self.check_jacobian:
+            self.log.min_jacobian = min(self.log.min_jacobian, self.solver.min_jacobian(state.positions))
         self.log.mechanics_solves += 1
+        energies = np.asarray(report.energies)
+        if np.any(np.diff(energies) > self.solver.energy_noise):
+            self.log.energy_increases += 1  # must stay 0: the line search only accepts descent
         self.log.newton_iterations += report.newton_iterations
         self.log.cg_iterations += report.cg_iterations
 
@@ -213,6 +228,21 @@ class Simulation:
         self.log.chemistry_steps += 1
         self.light.invalidate()
         self._shape_current = self.solver is None
+
+    def _check_step_error(self, state) -> None:
+        """Estimate the local error of the last split step from how much the light changed over
+        it, and log a warning when it exceeds STEP_ERROR_WARNING (dt too large for the front)."""
+        if self._previous_dt is None:
+            return
+        self._step_error.zero_()
+        wp.launch(split_error_estimate, dim=self.model.node_count,
+                  inputs=[state.trans_fraction, state.intensity, self._intensity_previous,
+                          self.chemistry.excitation_per_intensity, self._previous_dt],
+                  outputs=[self._step_error], device=self.model.device)
+        estimate = float(self._step_error.numpy()[0])
+        self.log.max_step_error = max(self.log.max_step_error, estimate)
+        if estimate > STEP_ERROR_WARNING:
+            self.log.step_warnings.append((state.time, self._previous_dt, estimate))
 
     def _apply_dark_time(self, state) -> None:
         """Apply the relaxation of skipped dark steps exactly (one kernel, I = 0)."""
@@ -227,6 +257,9 @@ class Simulation:
         t_mid = state.time + 0.5 * dt
         self.log.substeps += 1
         on = self.light.lights_on(t_mid)
+        if on != getattr(self, "_previous_on", None):
+            self._previous_dt = None  # a light switched: the intensity jump is no step error
+        self._previous_on = on
         temperature_changes = self.thermal_actuation and self._order_scale(state.time + dt) != self._solved_order_scale
         if not on:
             settled = self._shape_current and not temperature_changes
@@ -249,6 +282,9 @@ class Simulation:
         self.light.update(state, t_mid)
         self.log.light_updates += 1
         if self.coupling == "split":
+            self._check_step_error(state)
+            wp.copy(self._intensity_previous, state.intensity)
+            self._previous_dt = dt
             self._advance_chemistry(state, state.intensity, dt, t_mid)
             self._equilibrate(state, state.time + dt)
             self.light.invalidate()

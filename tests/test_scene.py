@@ -7,7 +7,7 @@ import pytest
 from lcewarp.scene import SceneError, load_scene, scene_to_toml
 
 # Every scene file (sweep tables under scenes/sweeps are not scenes: tests/test_sweep.py checks them).
-SCENES = sorted(p for p in (Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml") if "sweeps" not in p.parts)
+SCENES = sorted(p for p in (Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml") if "sweeps" not in p.parts and "invalid" not in p.parts)
 
 
 def minimal(**sections):

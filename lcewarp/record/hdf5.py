@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 
 FORMAT_VERSION = 1
+LOG_BYTES = 1 << 16
 FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
 
 
@@ -66,13 +67,30 @@ def _chunk(shape, itemsize, target=1 << 20):
     return (1, *shape)
 
 
+def _open_for_append(path: Path) -> h5py.File:
+    """Open a result for appending. A writer killed mid-run (kill -9, power loss) leaves the SWMR
+    "open for write" flag set, and HDF5 then refuses to open it for writing again; the file is
+    still readable, so its content is copied into a fresh file that replaces it."""
+    try:
+        return h5py.File(path, "a", libver="latest")
+    except OSError:
+        fresh = path.with_suffix(path.suffix + ".recovering")
+        with h5py.File(path, "r", libver="latest", swmr=True) as src, h5py.File(fresh, "w", libver="latest") as dst:
+            for key, value in src.attrs.items():
+                dst.attrs[key] = value
+            for name in src:
+                src.copy(src[name], dst, name=name)
+        fresh.replace(path)
+        return h5py.File(path, "a", libver="latest")
+
+
 class ResultWriter:
     """Creates (or, with resume, reopens) a result file and appends frames."""
 
     def __init__(self, path: str | Path, header: ResultHeader | None = None, resume: bool = False):
         self.path = Path(path)
         if resume:
-            self.file = h5py.File(self.path, "a", libver="latest")
+            self.file = _open_for_append(self.path)
             self.frames = int(self.file["time"].shape[0])
             self._truncate(self.frames)
             self.fields = [n for n in FIELD_SHAPES if f"fields/{n}" in self.file]
@@ -127,6 +145,8 @@ class ResultWriter:
         s = f.create_group("status")
         s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
         s.create_dataset("wall_time", data=np.zeros(1, dtype=np.float64))
+        # Run log (JSON text, utf-8, zero padded): fixed size because SWMR forbids new objects.
+        s.create_dataset("log", data=np.zeros(LOG_BYTES, dtype=np.uint8))
 
     def _series(self):
         names = ["tip", "twist", "surface_positions", "surface_trans_fraction", "light_on"]
@@ -158,9 +178,14 @@ class ResultWriter:
         f.flush()
         self.frames = k + 1
 
-    def close(self, complete: bool, wall_time: float) -> None:
+    def close(self, complete: bool, wall_time: float, log: dict | None = None) -> None:
         self.file["status/complete"][0] = int(complete)
         self.file["status/wall_time"][0] = wall_time
+        if log is not None and "status/log" in self.file:
+            text = json.dumps(log).encode()[: LOG_BYTES - 1]
+            buf = np.zeros(LOG_BYTES, dtype=np.uint8)
+            buf[: len(text)] = np.frombuffer(text, dtype=np.uint8)
+            self.file["status/log"][...] = buf
         self.file.flush()
         self.file.close()
 
@@ -194,4 +219,6 @@ def read_result(path: str | Path) -> dict:
         f.visititems(visit)
         out["attrs"] = dict(f.attrs)
         out["effects"] = json.loads(f.attrs.get("effects", "{}"))
+        raw = f["status/log"][...].tobytes().rstrip(b"\0") if "status/log" in f else b""
+        out["log"] = json.loads(raw) if raw else {}
     return out
