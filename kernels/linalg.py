@@ -81,25 +81,6 @@ def apply_block_diagonal(inverse: wp.array(dtype=wp.mat33d), r: wp.array(dtype=w
 
 
 @wp.kernel(enable_backward=False)
-def pcg_start(
-    rhs: wp.array(dtype=wp.vec3d),
-    inverse: wp.array(dtype=wp.mat33d),
-    x: wp.array(dtype=wp.vec3d),
-    r: wp.array(dtype=wp.vec3d),
-    z: wp.array(dtype=wp.vec3d),
-    p: wp.array(dtype=wp.vec3d),
-):
-    """x = 0, r = rhs, z = M^-1 r, p = z."""
-    i = wp.tid()
-    ri = rhs[i]
-    x[i] = wp.vec3d()
-    r[i] = ri
-    zi = inverse[i] @ ri
-    z[i] = zi
-    p[i] = zi
-
-
-@wp.kernel(enable_backward=False)
 def pcg_set_tolerance(
     rz: wp.array(dtype=wp.float64),
     rr: wp.array(dtype=wp.float64),
@@ -117,28 +98,6 @@ def pcg_set_tolerance(
         counters[0] = 1
     else:
         counters[0] = 0
-
-
-@wp.kernel(enable_backward=False)
-def pcg_update_x(
-    rz: wp.array(dtype=wp.float64),
-    pq: wp.array(dtype=wp.float64),
-    p: wp.array(dtype=wp.vec3d),
-    q: wp.array(dtype=wp.vec3d),
-    inverse: wp.array(dtype=wp.mat33d),
-    x: wp.array(dtype=wp.vec3d),
-    r: wp.array(dtype=wp.vec3d),
-    z: wp.array(dtype=wp.vec3d),
-):
-    """alpha = rz / pAp; x += alpha p; r -= alpha Ap; z = M^-1 r. Skipped on non-positive curvature."""
-    i = wp.tid()
-    if pq[0] <= ZERO:
-        return
-    alpha = rz[0] / pq[0]
-    x[i] = x[i] + alpha * p[i]
-    ri = r[i] - alpha * q[i]
-    r[i] = ri
-    z[i] = inverse[i] @ ri
 
 
 @wp.kernel(enable_backward=False)
@@ -166,7 +125,7 @@ def pcg_advance(
     counters: wp.array(dtype=wp.int32),
 ):
     """Single-thread bookkeeping after an iteration: convergence, cap, negative curvature."""
-    if pq[0] <= ZERO:
+    if pq[0] <= ZERO or rz_new[0] <= ZERO:
         counters[2] = 1
         counters[0] = 0
         return
@@ -214,3 +173,145 @@ def dot_serial(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp
     """out[0] += sum_i a_i . b_i; CPU launches run serially, so the sum is deterministic."""
     i = wp.tid()
     wp.atomic_add(out, 0, wp.dot(a[i], b[i]))
+
+
+# ---- geometric multigrid pieces (lcewarp/multigrid.py) -------------------------------------
+
+
+@wp.kernel(enable_backward=False)
+def jacobi_smooth(
+    rhs: wp.array(dtype=wp.vec3d),
+    Ae: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    omega: wp.float64,
+    e: wp.array(dtype=wp.vec3d),
+):
+    """e += omega D^-1 (rhs - A e), damped block Jacobi (constrained components stay 0)."""
+    i = wp.tid()
+    e[i] = e[i] + omega * (inverse[i] @ (rhs[i] - Ae[i]))
+
+
+@wp.kernel(enable_backward=False)
+def block_diagonal_apply_scaled(inverse: wp.array(dtype=wp.mat33d), r: wp.array(dtype=wp.vec3d), omega: wp.float64, e: wp.array(dtype=wp.vec3d)):
+    """e = omega D^-1 r (the first smoothing sweep from e = 0)."""
+    i = wp.tid()
+    e[i] = omega * (inverse[i] @ r[i])
+
+
+@wp.kernel(enable_backward=False)
+def residual_to(rhs: wp.array(dtype=wp.vec3d), Ae: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    out[i] = rhs[i] - Ae[i]
+
+
+@wp.kernel(enable_backward=False)
+def zero_vec3(v: wp.array(dtype=wp.vec3d)):
+    v[wp.tid()] = wp.vec3d()
+
+
+@wp.kernel(enable_backward=False)
+def restrict_add(
+    fine: wp.array(dtype=wp.vec3d),
+    parents: wp.array2d(dtype=wp.int32),
+    weights: wp.array2d(dtype=wp.float64),
+    coarse_fixed: wp.array(dtype=wp.vec3d),
+    coarse: wp.array(dtype=wp.vec3d),
+):
+    """coarse += P^T fine (P trilinear interpolation from the coarse nodes), one thread per fine node."""
+    i = wp.tid()
+    f = fine[i]
+    for k in range(8):
+        c = parents[i, k]
+        if c >= 0:
+            wp.atomic_add(coarse, c, free_part(weights[i, k] * f, coarse_fixed[c]))
+
+
+@wp.kernel(enable_backward=False)
+def prolong_add(
+    coarse: wp.array(dtype=wp.vec3d),
+    parents: wp.array2d(dtype=wp.int32),
+    weights: wp.array2d(dtype=wp.float64),
+    fine_fixed: wp.array(dtype=wp.vec3d),
+    fine: wp.array(dtype=wp.vec3d),
+):
+    """fine += P coarse (constrained fine components untouched)."""
+    i = wp.tid()
+    s = wp.vec3d()
+    for k in range(8):
+        c = parents[i, k]
+        if c >= 0:
+            s += weights[i, k] * coarse[c]
+    fine[i] = fine[i] + free_part(s, fine_fixed[i])
+
+
+@wp.kernel(enable_backward=False)
+def dense_block_solve(
+    r: wp.array(dtype=wp.vec3d),
+    inverses: wp.array3d(dtype=wp.float64),
+    node_start: wp.array(dtype=wp.int32),
+    node_count: wp.array(dtype=wp.int32),
+    structure_of_dof: wp.array(dtype=wp.int32),
+    e: wp.array(dtype=wp.vec3d),
+):
+    """Coarsest level: e = A_s^-1 r per structure s (dense inverses, one thread per coarse node)."""
+    i = wp.tid()
+    s = structure_of_dof[i]
+    n0 = node_start[s]
+    m = 3 * node_count[s]
+    row = 3 * (i - n0)
+    out = wp.vec3d()
+    for j in range(m):
+        rj = r[n0 + j // 3][j % 3]
+        out[0] += inverses[s, row, j] * rj
+        out[1] += inverses[s, row + 1, j] * rj
+        out[2] += inverses[s, row + 2, j] * rj
+    e[i] = out
+
+
+@wp.kernel(enable_backward=False)
+def pcg_init(rhs: wp.array(dtype=wp.vec3d), x: wp.array(dtype=wp.vec3d), r: wp.array(dtype=wp.vec3d)):
+    """x = 0, r = rhs (the preconditioner then gives z, and p = z)."""
+    i = wp.tid()
+    x[i] = wp.vec3d()
+    r[i] = rhs[i]
+
+
+@wp.kernel(enable_backward=False)
+def pcg_update_xr(
+    rz: wp.array(dtype=wp.float64),
+    pq: wp.array(dtype=wp.float64),
+    p: wp.array(dtype=wp.vec3d),
+    q: wp.array(dtype=wp.vec3d),
+    x: wp.array(dtype=wp.vec3d),
+    r: wp.array(dtype=wp.vec3d),
+):
+    """alpha = rz / pAp; x += alpha p; r -= alpha Ap. Skipped on non-positive curvature."""
+    i = wp.tid()
+    if pq[0] <= ZERO or rz[0] <= ZERO:
+        return
+    alpha = rz[0] / pq[0]
+    x[i] = x[i] + alpha * p[i]
+    r[i] = r[i] - alpha * q[i]
+
+
+@wp.kernel(enable_backward=False)
+def copy_vec3(src: wp.array(dtype=wp.vec3d), dst: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    dst[i] = src[i]
+
+
+@wp.kernel(enable_backward=False)
+def chebyshev_step(
+    rhs: wp.array(dtype=wp.vec3d),
+    Ae: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    a: wp.float64,
+    b: wp.float64,
+    d: wp.array(dtype=wp.vec3d),
+    e: wp.array(dtype=wp.vec3d),
+):
+    """One Chebyshev smoothing step on D^-1 A: d = a d + b D^-1 (rhs - A e); e += d."""
+    i = wp.tid()
+    di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae[i]))
+    d[i] = di
+    e[i] = e[i] + di

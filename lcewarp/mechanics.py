@@ -46,7 +46,8 @@ class SolverOptions:
     cg_forcing_max: loosest relative PCG tolerance of a Newton step (Eisenstat-Walker forcing term
     between cg_forcing_min and this); cg_max_iter: PCG iteration cap per Newton step; armijo: sufficient
     decrease constant; max_halvings: line-search halvings before regularizing; max_regularizations:
-    Levenberg shifts (x10 each) before giving up."""
+    Levenberg shifts (x10 each) before giving up; preconditioner: "multigrid" (geometric V-cycle,
+    lcewarp/multigrid.py) or "jacobi" (3x3 block Jacobi)."""
 
     rtol: float = 1e-6
     max_newton: int = 60
@@ -56,6 +57,7 @@ class SolverOptions:
     armijo: float = 1e-4
     max_halvings: int = 30
     max_regularizations: int = 8
+    preconditioner: str = "jacobi"  # "jacobi" | "multigrid" (voxel meshes; falls back to block Jacobi)
 
 
 @dataclass
@@ -107,6 +109,7 @@ class EquilibriumSolver:
         self.material_params = model.material.kernel_params()
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graph = None
+        self._multigrid = None
         voxel = float(np.max(model.mesh.voxel_sizes))
         # Round-off noise of the total energy (pJ): deformation gradients come from absolute
         # coordinates, so each carries ~eps * extent / voxel of error, times the stiffest modulus
@@ -222,17 +225,33 @@ class EquilibriumSolver:
         self._dot(a, b, self.dot_result)
         return float(self.dot_result.numpy()[0])
 
+    @property
+    def multigrid(self):
+        """The V-cycle preconditioner (built on first use), or None for block Jacobi."""
+        if self._multigrid is None and self.options.preconditioner == "multigrid":
+            from lcewarp.multigrid import MultigridPreconditioner
+
+            try:
+                self._multigrid = MultigridPreconditioner(self)
+            except ValueError:  # not a voxel mesh: block Jacobi it is
+                self.options.preconditioner = "jacobi"
+        return self._multigrid
+
+    def _precondition(self, r, z) -> None:
+        mg = self.multigrid
+        if mg is not None:
+            mg.apply(r, z)
+        else:
+            wp.launch(linalg.apply_block_diagonal, dim=self.model.node_count, inputs=[self.block_inverse, r],
+                      outputs=[z], device=self.model.device)
+
     def _pcg_iteration(self):
         self.hessian_product(self.cg_p, self.cg_q)
         self._dot(self.cg_p, self.cg_q, self.pq)
         n, dev = self.model.node_count, self.model.device
-        wp.launch(
-            linalg.pcg_update_x,
-            dim=n,
-            inputs=[self.rz, self.pq, self.cg_p, self.cg_q, self.block_inverse],
-            outputs=[self.direction, self.cg_r, self.cg_z],
-            device=dev,
-        )
+        wp.launch(linalg.pcg_update_xr, dim=n, inputs=[self.rz, self.pq, self.cg_p, self.cg_q],
+                  outputs=[self.direction, self.cg_r], device=dev)
+        self._precondition(self.cg_r, self.cg_z)
         self._dot(self.cg_r, self.cg_z, self.rz_new)
         self._dot(self.cg_r, self.cg_r, self.rr)
         wp.launch(linalg.pcg_update_p, dim=n, inputs=[self.rz, self.rz_new, self.pq, self.cg_z], outputs=[self.cg_p], device=dev)
@@ -266,13 +285,9 @@ class EquilibriumSolver:
     def _pcg_loop(self) -> None:
         m = self.model
         rhs = self.rhs
-        wp.launch(
-            linalg.pcg_start,
-            dim=m.node_count,
-            inputs=[rhs, self.block_inverse],
-            outputs=[self.direction, self.cg_r, self.cg_z, self.cg_p],
-            device=m.device,
-        )
+        wp.launch(linalg.pcg_init, dim=m.node_count, inputs=[rhs], outputs=[self.direction, self.cg_r], device=m.device)
+        self._precondition(self.cg_r, self.cg_z)
+        wp.launch(linalg.copy_vec3, dim=m.node_count, inputs=[self.cg_z], outputs=[self.cg_p], device=m.device)
         self._dot(self.cg_r, self.cg_z, self.rz)
         self._dot(self.cg_r, self.cg_r, self.rr)
         wp.launch(
@@ -335,8 +350,7 @@ class EquilibriumSolver:
                 slope = self.dot(self.gradient, self.direction)
                 if not slope < 0.0:
                     # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
-                    wp.launch(linalg.apply_block_diagonal, dim=m.node_count, inputs=[self.block_inverse, self.rhs],
-                              outputs=[self.direction], device=m.device)
+                    self._precondition(self.rhs, self.direction)
                     slope = self.dot(self.gradient, self.direction)
                 step = self._line_search(x, tf, energy, gnorm, slope)
                 if step is not None:

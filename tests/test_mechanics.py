@@ -295,3 +295,42 @@ def test_cpu_and_cuda_agree():
         state, _, _ = solve(model, trans_fraction=np.where(x > 3.0, 0.3, 1.0), options=SolverOptions(rtol=1e-9))
         results.append(state.positions.numpy())
     assert np.abs(results[0] - results[1]).max() < 1e-6
+
+
+def test_multigrid_preconditioner_solves_the_same_systems_in_fewer_iterations(device, rng):
+    """The V-cycle is symmetric positive definite on the free space, and PCG with it reaches the
+    same solution as block Jacobi in far fewer iterations."""
+    model = post_model(device, 12.0, 48.0, 3.0)
+    state = State(model)
+    b = rng.standard_normal((model.node_count, 3)) * (1 - model.fixed_mask)
+    solutions, iterations = [], []
+    for pc in ("jacobi", "multigrid"):
+        solver = EquilibriumSolver(model, SolverOptions(preconditioner=pc))
+        solver.assemble_hessian(state.positions, state.trans_fraction)
+        solver.rhs.assign(b)
+        its, negative = solver.solve_linear(solver.rhs, 1e-10)
+        assert not negative
+        solutions.append(solver.direction.numpy().copy())
+        iterations.append(its)
+    assert np.abs(solutions[0] - solutions[1]).max() < 1e-6 * np.abs(solutions[0]).max()
+    assert iterations[1] < 0.25 * iterations[0]
+    mg = solver.multigrid
+    assert len(mg.level_sizes) >= 2
+    u, v = (wp.array(rng.standard_normal((model.node_count, 3)) * (1 - model.fixed_mask), dtype=wp.vec3d, device=device) for _ in range(2))
+    Mu, Mv = wp.zeros_like(u), wp.zeros_like(v)
+    mg.apply(u, Mu)
+    mg.apply(v, Mv)
+    assert np.vdot(v.numpy(), Mu.numpy()) == pytest.approx(np.vdot(u.numpy(), Mv.numpy()), rel=1e-9)
+    assert np.vdot(u.numpy(), Mu.numpy()) > 0
+
+
+def test_multigrid_newton_solve_matches_jacobi(device):
+    material = Material(beta=2.0)
+    results = []
+    for pc in ("jacobi", "multigrid"):
+        model = post_model(device, 12.0, 60.0, 3.0, material=material)
+        x = model.mesh.rest_positions[:, 0]
+        state, _, report = solve(model, trans_fraction=np.where(x > 3.0, 0.2, 1.0), options=SolverOptions(preconditioner=pc, rtol=1e-9))
+        assert report.converged
+        results.append(state.positions.numpy())
+    assert np.abs(results[0] - results[1]).max() < 1e-6

@@ -1,0 +1,300 @@
+"""Geometric multigrid preconditioner for the Newton systems of voxel structures.
+
+Voxel meshes nest: merging 2x2x2 cells gives a coarse voxel mesh of the same structures (a coarse
+cell exists where any of its fine cells does). Levels are tied by trilinear interpolation P from
+coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one,
+formed once from the fine stiffness of the first Newton step (the fine level smooths with the
+current Hessian).
+One application is a symmetric V-cycle: Chebyshev smoothing on the block-Jacobi-scaled operator
+(the same polynomial before and after), restriction P^T of the residual, the coarse correction, prolongation; on the
+coarsest level every structure is solved exactly with a dense inverse (structures are
+independent). It is a fixed, symmetric, positive definite operator, so PCG stays valid.
+
+It replaces the O(stiffness condition) iteration counts of block Jacobi on slender posts (hundreds
+to thousands of PCG iterations per Newton step) by a few tens.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
+from lcewarp.kernels import linalg
+
+
+def structure_cells(mesh, s: int):
+    """(cells, origin, voxel) of structure s of a voxel HexMesh (rebuilt from its hexes)."""
+    e0, e1 = mesh.element_offsets[s], mesh.element_offsets[s + 1]
+    n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
+    v = float(mesh.voxel_sizes[s])
+    origin = mesh.rest_positions[n0:n1].min(axis=0)
+    corner = mesh.rest_positions[mesh.hexes[e0:e1, 0]]
+    ijk = np.round((corner - origin) / v).astype(np.int64)
+    if np.abs(corner - (origin + ijk * v)).max() > 1e-6 * v:
+        raise ValueError("structure is not a voxel grid")
+    cells = np.zeros(ijk.max(axis=0) + 1, dtype=bool)
+    cells[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+    return cells, origin, v, ijk
+
+
+def coarsen(mesh, fixed: np.ndarray):
+    """Coarse HexMesh (voxel x 2), its constrained components, and the prolongation
+    (parents (N_fine, 8) coarse node indices, weights (N_fine, 8))."""
+    structures, fine_ijk = [], []
+    for s in range(mesh.structure_count):
+        cells, origin, v, ijk = structure_cells(mesh, s)
+        shape = (np.array(cells.shape) + 1) // 2
+        coarse = np.zeros(shape, dtype=bool)
+        coarse[ijk[:, 0] // 2, ijk[:, 1] // 2, ijk[:, 2] // 2] = True
+        d = mesh.director[mesh.element_offsets[s]]
+        structures.append(StructureCells(coarse, origin, 2 * v, d, clamp="none", name=mesh.names[s] if mesh.names else f"s{s}"))
+        fine_ijk.append(ijk)
+    cmesh = build_hex_mesh(structures)
+    N = mesh.node_count
+    parents = np.full((N, 8), -1, dtype=np.int32)
+    weights = np.zeros((N, 8), dtype=np.float64)
+    cfixed = np.zeros((cmesh.node_count, 3), dtype=bool)
+    for s in range(mesh.structure_count):
+        cells_c = structures[s].cells
+        e0c = cmesh.element_offsets[s]
+        lookup = np.full(cells_c.size, -1, dtype=np.int64)
+        cijk = np.argwhere(cells_c)  # same C order as build_hex_mesh's hexes
+        lookup[np.ravel_multi_index(cijk.T, cells_c.shape)] = np.arange(len(cijk)) + e0c
+        n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
+        e0, e1 = mesh.element_offsets[s], mesh.element_offsets[s + 1]
+        # Parent coarse cell of each fine node: that of the first fine hex it belongs to.
+        owner = np.full(n1 - n0, -1, dtype=np.int64)
+        nodes = mesh.hexes[e0:e1].reshape(-1) - n0
+        owner[nodes[::-1]] = np.repeat(np.arange(e1 - e0), 8)[::-1]
+        parent_cell = fine_ijk[s][owner] // 2
+        ch = lookup[np.ravel_multi_index(parent_cell.T, cells_c.shape)]
+        corners = cmesh.hexes[ch]  # (n, 8)
+        c0 = cmesh.rest_positions[corners[:, 0]]
+        xi = (mesh.rest_positions[n0:n1] - c0) / (2 * structures[s].voxel)
+        w = np.prod(np.where(HEX_CORNERS[None, :, :] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
+        parents[n0:n1] = corners
+        weights[n0:n1] = w
+        # A coarse component is constrained where it coincides with a constrained fine node, and
+        # on the base plane of a base-clamped structure (its overhanging base nodes too).
+        fine_fixed = fixed[n0:n1]
+        zmin = mesh.rest_positions[n0:n1, 2].min()
+        base = np.isclose(mesh.rest_positions[n0:n1, 2], zmin)
+        base_clamped = fine_fixed[base].all() and not fine_fixed[~base].any()
+        cn0, cn1 = cmesh.node_offsets[s], cmesh.node_offsets[s + 1]
+        if base_clamped:
+            cfixed[cn0:cn1][np.isclose(cmesh.rest_positions[cn0:cn1, 2], zmin)] = True
+        exact = np.isclose(w, 1.0)
+        rows, cols = np.nonzero(exact)
+        cfixed[corners[rows, cols]] |= fine_fixed[rows]
+    return cmesh, cfixed, parents, weights
+
+
+@dataclass
+class Level:
+    model: object  # the level's Model (mesh, constraints); for k > 0 a coarse voxel model
+    row_offsets: object = None  # Galerkin operator P^T A P of the finer level (k > 0), BSR
+    columns: object = None
+    values: object = None
+    inverse: object = None  # block-Jacobi inverse (k > 0)
+    parents: object = None  # prolongation from the next coarser level to this one
+    weights: object = None
+    r: object = None
+    e: object = None
+    tmp: object = None
+    d: object = None
+
+
+def _bsr(rows: int, cols: int, row_offsets: np.ndarray, columns: np.ndarray, values, device):
+    from warp.sparse import bsr_from_triplets
+
+    block_rows = np.repeat(np.arange(rows, dtype=np.int32), np.diff(row_offsets))
+    return bsr_from_triplets(rows, cols, wp.array(block_rows, dtype=wp.int32, device=device),
+                             wp.array(columns, dtype=wp.int32, device=device), values, prune_numerical_zeros=False)
+
+
+def _prolongation_bsr(parents, weights, fine_fixed, coarse_fixed, coarse_count: int, device):
+    """P as BSR (fine x coarse, 3x3 blocks w diag(free_f * free_c)): constrained components of
+    either side are cut, so P^T A P acts on free components only."""
+    from warp.sparse import bsr_from_triplets
+
+    rows, k = np.nonzero((parents >= 0) & (weights > 0))
+    cols = parents[rows, k]
+    mask = (~fine_fixed[rows]).astype(np.float64) * (~coarse_fixed[cols]).astype(np.float64)
+    blocks = np.zeros((len(rows), 3, 3))
+    blocks[:, [0, 1, 2], [0, 1, 2]] = weights[rows, k][:, None] * mask
+    return bsr_from_triplets(len(parents), coarse_count, wp.array(rows.astype(np.int32), dtype=wp.int32, device=device),
+                             wp.array(cols.astype(np.int32), dtype=wp.int32, device=device),
+                             wp.array(blocks, dtype=wp.mat33d, device=device), prune_numerical_zeros=False)
+
+
+class MultigridPreconditioner:
+    """V-cycle preconditioner for an :class:`EquilibriumSolver` (see module docstring).
+
+    sweeps: degree of the Chebyshev (block-Jacobi preconditioned) smoother before and after each
+    coarse correction; max_coarse_nodes: coarsen until every structure has at most this many
+    nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
+    products P^T A P of the fine stiffness the solver holds when the preconditioner is built (the
+    first Newton step): rediscretizing the mean-dilatation element on coarse cells gives a softer
+    operator whose correction overshoots.
+    """
+
+    def __init__(self, solver, sweeps: int = 3, max_coarse_nodes: int = 120, max_levels: int = 8):
+        from warp.sparse import bsr_mm, bsr_transposed
+
+        from lcewarp.model import Model
+
+        self.solver = solver
+        self.sweeps = sweeps
+        fine = solver.model
+        device = fine.device
+        self._zero_shift = wp.zeros(1, dtype=wp.float64, device=device)
+        self.levels = [Level(fine)]
+        mesh, fixed = fine.mesh, fine.fixed_mask
+        A = _bsr(fine.node_count, fine.node_count, fine.row_offsets.numpy(), fine.columns.numpy(), solver.values, device)
+        while len(self.levels) < max_levels:
+            if np.diff(mesh.node_offsets).max() <= max_coarse_nodes:
+                break
+            cmesh, cfixed, parents, weights = coarsen(mesh, fixed)
+            if cmesh.node_count >= mesh.node_count:
+                break
+            cmodel = Model(cmesh, fine.material, device=device, fixed=cfixed)
+            prev = self.levels[-1]
+            prev.parents = wp.array(parents, dtype=wp.int32, device=device)
+            prev.weights = wp.array(weights, dtype=wp.float64, device=device)
+            P = _prolongation_bsr(parents, weights, fixed, cfixed, cmesh.node_count, device)
+            A = bsr_mm(bsr_transposed(P), bsr_mm(A, P))
+            nnz = A.nnz_sync()
+            ro, cols = A.offsets.numpy(), A.columns.numpy()[:nnz]
+            lv = Level(cmodel, wp.array(ro, dtype=wp.int32, device=device), wp.array(cols, dtype=wp.int32, device=device),
+                       wp.clone(A.values[:nnz]))
+            diag = np.array([ro[i] + np.searchsorted(cols[ro[i]:ro[i + 1]], i) for i in range(cmesh.node_count)], dtype=np.int32)
+            with wp.ScopedDevice(device):
+                lv.inverse = wp.zeros(cmesh.node_count, dtype=wp.mat33d)
+                wp.launch(linalg.block_jacobi_inverse, dim=cmesh.node_count,
+                          inputs=[lv.values, wp.array(diag, dtype=wp.int32), cmodel.fixed, self._zero_shift], outputs=[lv.inverse])
+            self.levels.append(lv)
+            mesh, fixed = cmesh, cfixed
+        for lv in self.levels:
+            n = lv.model.node_count
+            with wp.ScopedDevice(device):
+                lv.r, lv.e, lv.tmp, lv.d = (wp.zeros(n, dtype=wp.vec3d) for _ in range(4))
+        # The smoother needs lambda_max(D^-1 A) per level (~8 here: the mean-dilatation coupling).
+        self.lambda_max = [self._lambda_max(k) for k in range(len(self.levels) - 1)]
+        self._coarsest_inverse(self.levels[-1])
+
+    def _coarsest_inverse(self, lv: Level) -> None:
+        """Dense inverse of every structure's operator on the coarsest level (host, once)."""
+        m = lv.model
+        if lv.values is None:  # a single level: the fine stiffness itself
+            ro, cols, vals = m.row_offsets.numpy(), m.columns.numpy(), self.solver.values.numpy()
+        else:
+            ro, cols, vals = lv.row_offsets.numpy(), lv.columns.numpy(), lv.values.numpy()
+        offsets = m.mesh.node_offsets
+        counts = np.diff(offsets).astype(np.int32)
+        size = 3 * int(counts.max())
+        S = m.mesh.structure_count
+        rows = np.repeat(np.arange(m.node_count), np.diff(ro))
+        s_of = m.mesh.structure_of_node[rows]
+        li, lj = rows - offsets[s_of], cols - offsets[s_of]
+        K = np.zeros((S, size, size))
+        for a in range(3):
+            for b in range(3):
+                K[s_of, 3 * li + a, 3 * lj + b] = vals[:, a, b]
+        # Constrained components and the padding of smaller structures: identity rows, then zeroed.
+        dof = np.arange(size)
+        free = np.zeros((S, size), dtype=bool)
+        node_dof_s = np.repeat(m.mesh.structure_of_node, 3)
+        local = np.arange(3 * m.node_count) - 3 * offsets[node_dof_s]
+        free[node_dof_s, local] = ~m.fixed_mask.reshape(-1)
+        K *= free[:, :, None] & free[:, None, :]
+        K[:, dof, dof] += ~free
+        inv = np.linalg.inv(K) * (free[:, :, None] & free[:, None, :])
+        dev = m.device
+        self.dense_inverse = wp.array(inv, dtype=wp.float64, device=dev)
+        self.dense_start = wp.array(offsets[:-1].astype(np.int32), dtype=wp.int32, device=dev)
+        self.dense_count = wp.array(counts, dtype=wp.int32, device=dev)
+
+    def _lambda_max(self, k: int, iterations: int = 40) -> float:
+        """Largest eigenvalue of D^-1 A on level k by power iteration (x 1.3: an underestimate
+        would make the Chebyshev smoother, hence the preconditioner, indefinite)."""
+        lv = self.levels[k]
+        m = lv.model
+        rng = np.random.default_rng(7)
+        free = (~m.fixed_mask).astype(np.float64)
+        x = wp.array(rng.standard_normal((m.node_count, 3)) * free, dtype=wp.vec3d, device=m.device)
+        lam = 1.0
+        for _ in range(iterations):
+            self._matvec(k, x, lv.tmp)
+            wp.launch(linalg.apply_block_diagonal, dim=m.node_count, inputs=[self._inverse(k), lv.tmp], outputs=[lv.e], device=m.device)
+            y = lv.e.numpy()
+            lam = float(np.linalg.norm(y) / max(np.linalg.norm(x.numpy()), 1e-300))
+            x.assign(y / max(np.linalg.norm(y), 1e-300))
+        return 1.3 * lam
+
+    @property
+    def level_sizes(self) -> list[int]:
+        return [lv.model.node_count for lv in self.levels]
+
+    def _matvec(self, k: int, x, y) -> None:
+        lv = self.levels[k]
+        if k == 0:
+            self.solver.hessian_product(x, y)
+            return
+        m = lv.model
+        wp.launch(linalg.bsr_mv_free, dim=m.node_count, inputs=[lv.row_offsets, lv.columns, lv.values, x, m.fixed, self._zero_shift],
+                  outputs=[y], device=m.device)
+
+    def _inverse(self, k: int):
+        return self.solver.block_inverse if k == 0 else self.levels[k].inverse
+
+    def apply(self, r, z) -> None:
+        """z = M^-1 r (one V-cycle)."""
+        self._vcycle(0, r, z)
+
+    def _smooth(self, k: int, rhs, e, from_zero: bool) -> None:
+        """Chebyshev smoothing of degree `sweeps` on D^-1 A over [lambda_max / 30, lambda_max]:
+        a fixed polynomial (symmetric), far stronger per matrix product than damped Jacobi
+        when lambda_max(D^-1 A) is large, as the mean-dilatation coupling makes it."""
+        lv = self.levels[k]
+        m = lv.model
+        n, dev = m.node_count, m.device
+        inv = self._inverse(k)
+        lam_max = self.lambda_max[k]
+        lam_min = lam_max / 30.0
+        theta, delta = 0.5 * (lam_max + lam_min), 0.5 * (lam_max - lam_min)
+        sigma = theta / delta
+        rho = 1.0 / sigma
+        if from_zero:
+            wp.launch(linalg.zero_vec3, dim=n, outputs=[e], device=dev)
+            wp.launch(linalg.zero_vec3, dim=n, outputs=[lv.tmp], device=dev)  # A e = 0
+        else:
+            self._matvec(k, e, lv.tmp)
+        wp.launch(linalg.zero_vec3, dim=n, outputs=[lv.d], device=dev)
+        wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, 0.0, 1.0 / theta], outputs=[lv.d, e], device=dev)
+        for _ in range(self.sweeps - 1):
+            self._matvec(k, e, lv.tmp)
+            rho_new = 1.0 / (2.0 * sigma - rho)
+            wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, rho_new * rho, 2.0 * rho_new / delta],
+                      outputs=[lv.d, e], device=dev)
+            rho = rho_new
+
+    def _vcycle(self, k: int, rhs, e) -> None:
+        lv = self.levels[k]
+        m = lv.model
+        n, dev = m.node_count, m.device
+        if k == len(self.levels) - 1:
+            wp.launch(linalg.dense_block_solve, dim=n, inputs=[rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
+                      outputs=[e], device=dev)
+            return
+        self._smooth(k, rhs, e, from_zero=True)
+        self._matvec(k, e, lv.tmp)
+        wp.launch(linalg.residual_to, dim=n, inputs=[rhs, lv.tmp], outputs=[lv.r], device=dev)
+        coarse = self.levels[k + 1]
+        wp.launch(linalg.zero_vec3, dim=coarse.model.node_count, outputs=[coarse.r], device=dev)
+        wp.launch(linalg.restrict_add, dim=n, inputs=[lv.r, lv.parents, lv.weights, coarse.model.fixed], outputs=[coarse.r], device=dev)
+        self._vcycle(k + 1, coarse.r, coarse.e)
+        wp.launch(linalg.prolong_add, dim=n, inputs=[coarse.e, lv.parents, lv.weights, m.fixed], outputs=[e], device=dev)
+        self._smooth(k, rhs, e, from_zero=False)
