@@ -117,10 +117,11 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("result", type=_existing_file)
     x.set_defaults(func=_export_xdmf)
 
-    from lcewarp import study, tracking_cli
+    from lcewarp import study, sweep_cli, tracking_cli
 
     tracking_cli.register(sub)
     study.register(sub)
+    sweep_cli.register(sub)
     return p
 
 

@@ -81,3 +81,32 @@ def test_resume_refuses_a_different_scene(tmp_path):
     lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
     with pytest.raises(lcewarp.scene.SceneError, match="different scene"):
         lcewarp.run(tiny_scene(duration=8.0), out_dir=tmp_path, resume=True)
+
+
+def test_resume_drops_a_frame_written_after_the_last_checkpoint(tmp_path, monkeypatch):
+    """A crash between extending `time` and writing the checkpoint: the frame past the checkpoint
+    is dropped and recomputed, never resumed from the wrong state."""
+    reference = lcewarp.run(tiny_scene(), write_files=False)
+    calls = {"n": 0}
+    original = Simulation.step
+
+    def interrupted_step(self, state, dt):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return original(self, state, dt)
+
+    monkeypatch.setattr(Simulation, "step", interrupted_step)
+    with pytest.raises(RunInterrupted):
+        lcewarp.run(tiny_scene(), out_dir=tmp_path)
+    monkeypatch.setattr(Simulation, "step", original)
+    path = tmp_path / "tiny.h5"
+    with h5py.File(path, "a", libver="latest") as f:  # a frame whose checkpoint never came
+        for name in ("time", "tip", "twist"):
+            d = f[name]
+            d.resize(d.shape[0] + 1, axis=0)
+            d[-1] = 99.0
+    lcewarp.run(tiny_scene(), out_dir=tmp_path, resume=True)
+    resumed = read_result(path)
+    assert np.array_equal(resumed["time"], reference.time)
+    assert np.array_equal(resumed["tip"], reference.tip)

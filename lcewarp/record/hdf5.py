@@ -87,11 +87,11 @@ def _open_for_append(path: Path) -> h5py.File:
 class ResultWriter:
     """Creates (or, with resume, reopens) a result file and appends frames."""
 
-    def __init__(self, path: str | Path, header: ResultHeader | None = None, resume: bool = False):
+    def __init__(self, path: str | Path, header: ResultHeader | None = None, resume: bool = False, frames: int | None = None):
         self.path = Path(path)
         if resume:
             self.file = _open_for_append(self.path)
-            self.frames = int(self.file["time"].shape[0])
+            self.frames = int(self.file["time"].shape[0]) if frames is None else frames
             self._truncate(self.frames)
             self.fields = [n for n in FIELD_SHAPES if f"fields/{n}" in self.file]
         else:
@@ -141,7 +141,7 @@ class ResultWriter:
         c = f.create_group("checkpoint")
         c.create_dataset("positions", shape=(N, 3), dtype=np.float64)
         c.create_dataset("trans_fraction", shape=(N,), dtype=np.float64)
-        c.create_dataset("time", shape=(1,), dtype=np.float64)
+        c.create_dataset("time", data=np.full(1, -np.inf))  # -inf: no checkpoint written yet
         s = f.create_group("status")
         s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
         s.create_dataset("wall_time", data=np.zeros(1, dtype=np.float64))
@@ -149,7 +149,7 @@ class ResultWriter:
         s.create_dataset("log", data=np.zeros(LOG_BYTES, dtype=np.uint8))
 
     def _series(self):
-        names = ["tip", "twist", "surface_positions", "surface_trans_fraction", "light_on"]
+        names = ["time", "tip", "twist", "surface_positions", "surface_trans_fraction", "light_on"]
         return names + [f"fields/{n}" for n in FIELD_SHAPES if f"fields/{n}" in self.file]
 
     def _truncate(self, frames: int) -> None:
@@ -169,12 +169,15 @@ class ResultWriter:
             d = f[name]
             d.resize(k + 1, axis=0)
             d[k] = v
-        f["checkpoint/positions"][...] = frame.positions
-        f["checkpoint/trans_fraction"][...] = frame.trans_fraction
-        f["checkpoint/time"][0] = frame.time
         t = f["time"]
         t.resize(k + 1, axis=0)
         t[k] = frame.time
+        f.flush()
+        # The checkpoint goes last: a crash between the two leaves it one frame behind `time`,
+        # and resuming drops that frame and recomputes it (never resumes from a wrong state).
+        f["checkpoint/positions"][...] = frame.positions
+        f["checkpoint/trans_fraction"][...] = frame.trans_fraction
+        f["checkpoint/time"][0] = frame.time
         f.flush()
         self.frames = k + 1
 
@@ -191,13 +194,16 @@ class ResultWriter:
 
 
 def read_checkpoint(path: str | Path):
-    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML) of a result file."""
+    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML) of a result file:
+    the state of its checkpoint and the number of frames up to it."""
     with h5py.File(path, "r", libver="latest", swmr=True) as f:
-        frames = int(f["time"].shape[0])
+        times = f["time"][...]
+        checkpoint_time = float(f["checkpoint/time"][0])
+        frames = int(np.count_nonzero(times <= checkpoint_time + 1e-12 * max(1.0, abs(checkpoint_time)))) if len(times) else 0
         if frames == 0:
             raise ValueError(f"{path}: no frame was written; nothing to resume from")
         return (
-            float(f["time"][frames - 1]),
+            float(times[frames - 1]),
             f["checkpoint/positions"][...],
             f["checkpoint/trans_fraction"][...],
             frames,

@@ -1,0 +1,128 @@
+"""``lcewarp sweep SWEEP.toml``: run a parameter sweep on dask.distributed (see :mod:`lcewarp.sweep`).
+
+    lcewarp sweep scenes/sweeps/intensity-series.toml                      # LocalCluster on this machine
+    lcewarp sweep scenes/sweeps/intensity-series.toml --scheduler tcp://head:8786   # an existing cluster
+    lcewarp sweep scenes/sweeps/intensity-series.toml --dry-run            # list the runs, run nothing
+
+:func:`register` adds the sub-command to the ``lcewarp`` parser; ``python -m lcewarp.sweep_cli``
+runs it alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _existing_file(value: str) -> str:
+    if not Path(value).is_file():
+        raise argparse.ArgumentTypeError(f"{value!r} does not exist")
+    return value
+
+
+def _count(minimum: int):
+    def parse(value: str) -> int:
+        try:
+            v = int(value)
+        except ValueError:
+            v = None
+        if v is None or v < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value!r}")
+        return v
+
+    return parse
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add ``sweep`` to an ``add_subparsers()`` object; returns its parser."""
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter sweep (one scene, many runs) on dask.distributed",
+        description="Expand a sweep file into runs and run them on dask.distributed: a LocalCluster on this machine "
+                    "(one worker per GPU, or CPU workers) or an existing cluster (--scheduler). Finished runs are reused "
+                    "when the sweep is run again; interrupted ones resume from their last frame.",
+    )
+    p.add_argument("sweep", type=_existing_file, help="sweep TOML file (scene, [sweep] mode/parameters, [output] dir)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="address (tcp://host:8786) or scheduler file of an existing Dask cluster (default: a LocalCluster here)")
+    p.add_argument("--workers", type=_count(1), default=None, metavar="N",
+                   help="workers of the local cluster (default: one per GPU, or one per CPU core; never more than runs to do)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="auto: GPUs when there are any, else the CPU (default: auto)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder of the sweep (default: the sweep file's [output] dir)")
+    p.add_argument("--retries", type=_count(0), default=2, metavar="K", help="submit a failed run again at most K times (default: 2)")
+    p.add_argument("--dry-run", action="store_true", help="validate and list the runs and what is on disk; run nothing")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_command)
+    return p
+
+
+def _dry_run(sweep) -> int:
+    from lcewarp.sweep import disk_state
+
+    states = {r.name: disk_state(r.h5, sweep.scene_texts[r.name]) for r in sweep.runs}
+    meaning = {"absent": "to run", "complete": "done (reused)", "partial": "to resume", "unusable": "to run again", "stale": "OTHER SCENE"}
+    print(f"sweep {sweep.name}: {len(sweep.runs)} run(s) ({sweep.mode} of {', '.join(sweep.keys)}) of {sweep.scene_path}")
+    print(f"  output: {sweep.out_dir}")
+    width = max(len(r.name) for r in sweep.runs)
+    for r in sweep.runs:
+        print(f"  {r.name:<{width}}  {meaning[states[r.name]]:<13}  {r.label()}")
+    todo = sum(s != "complete" for s in states.values())
+    print(f"{todo} to run, {len(sweep.runs) - todo} done")
+    stale = sum(s == "stale" for s in states.values())
+    if stale:
+        print(f"{stale} result file(s) were written for a different scene: remove them or use --out", file=sys.stderr)
+        return 2
+    return 0
+
+
+def run_command(args) -> int:
+    """The ``sweep`` sub-command: 0 when every run finished, 1 when some failed, 130 on Ctrl-C.
+    A bad sweep raises :class:`lcewarp.sweep.SweepError` (a SceneError: the CLI prints it, exit 2)."""
+    from lcewarp.sweep import SweepInterrupted, load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep, args.out)
+    if args.dry_run:
+        return _dry_run(sweep)
+    try:
+        result = run_sweep(sweep, scheduler=args.scheduler, workers=args.workers, device=args.device, retries=args.retries,
+                           progress=not args.quiet)
+    except SweepInterrupted as stop:
+        result = stop.result
+        print(f"interrupted: {stop}; run the same command again to continue", file=sys.stderr)
+        _report(result)
+        return 130
+    _report(result)
+    return 1 if result.failed else 0
+
+
+def _report(result) -> None:
+    counts = {}
+    for status in result.statuses.values():
+        counts[status] = counts.get(status, 0) + 1
+    print(f"sweep {result.sweep.name}: {len(result.sweep.runs)} run(s): " + ", ".join(f"{n} {s}" for s, n in counts.items())
+          + f"; {result.submitted} task(s) submitted")
+    for name in result.failed:
+        message = (result.errors.get(name) or ["not finished"])[-1]
+        print(f"  {result.statuses[name]}: {name}: {message.splitlines()[0] if message else ''}")
+    for kind, path in result.files.items():
+        if path is not None:
+            print(f"  {kind}: {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m lcewarp.sweep_cli SWEEP.toml ...`` (the same as ``lcewarp sweep``)."""
+    from lcewarp.scene import SceneError
+
+    parser = argparse.ArgumentParser(prog="lcewarp")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args) or 0)
+    except SceneError as err:
+        print(f"lcewarp: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
