@@ -45,7 +45,7 @@ def _check(args) -> int:
 
     for path in args.scenes:
         scene = load_scene(path, args.set)
-        print(f"{path}: ok ({len(scene.structures)} structure(s), {len(scene.lights)} light(s), "
+        print(f"{path}: ok ({len(scene.structure_names())} structure(s), {len(scene.lights)} light(s), "
               f"{scene.simulation.duration:g} s at dt = {scene.simulation.dt:g} s)")
     return 0
 

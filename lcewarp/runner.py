@@ -63,7 +63,8 @@ def build(scene: Scene, device: str | None = None) -> Setup:
     at build time, e.g. a mesh too large for the device)."""
     from lcewarp.device import resolve_device
     from lcewarp.effects import plan_effects, structure_geometry
-    from lcewarp.geometry import build_hex_mesh, post_structure
+    from lcewarp.geometry import build_hex_mesh
+    from lcewarp.geometry.build import structures_from_scene
     from lcewarp.light import DirectionalLight, lamp_pair
     from lcewarp.material import Material
     from lcewarp.mechanics import SolverOptions
@@ -77,12 +78,10 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         device = resolve_device(device or sim.device)
     except ValueError as err:
         raise SceneError(f"simulation.device: {err}") from None
-    names = scene.structure_names()
-    structures = []
-    for s, name in zip(scene.structures, names):
-        voxel = s.voxel or sim.voxel
-        st = post_structure(s.shape, s.size, s.height, voxel, center=tuple(s.center), sides=s.sides, name=name)
-        structures.append(type(st)(st.cells, st.origin, st.voxel, s.director_vector(), st.clamp, name))
+    try:
+        structures, names, rest_centers = structures_from_scene(scene)
+    except ValueError as err:
+        raise SceneError(str(err)) from None
     _check_memory(structures, device)
     mesh = build_hex_mesh(structures)
     m = scene.material
@@ -104,7 +103,6 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
         skip_steady=plan.ran("skip_steady"),
     )
-    rest_centers = np.array([s.center for s in scene.structures], dtype=np.float64)
     return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects)
 
 
@@ -203,6 +201,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
 
     from lcewarp.observables import TopFaces
     from lcewarp.record.hdf5 import Frame, ResultWriter, read_checkpoint
+    from lcewarp.simulation import StepFailed
     from lcewarp.state import State
 
     scene, model, simulation = setup.scene, setup.model, setup.simulation
@@ -213,15 +212,21 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
     first = 0
     writer = None
     if write_files:
+        checkpoint = None
         if resume and h5_path.exists():
-            t0, positions, trans, frames, scene_text = read_checkpoint(h5_path)
+            try:
+                checkpoint = read_checkpoint(h5_path)
+            except ValueError:
+                checkpoint = None  # killed before its first checkpoint: start afresh
+        if checkpoint is not None:
+            t0, positions, trans, frames, scene_text = checkpoint
             if scene_text != scene_to_toml(scene):
                 raise SceneError(f"--resume: {h5_path} was written for a different scene; remove it or run without --resume")
             state.positions.assign(positions)
             state.trans_fraction.assign(trans)
             state.time = t0
             first = frames
-            writer = ResultWriter(h5_path, resume=True)
+            writer = ResultWriter(h5_path, resume=True, frames=frames)
         else:
             writer = ResultWriter(h5_path, _header(setup, fields))
     surface_nodes = np.unique(model.mesh.boundary_quads)
@@ -257,13 +262,19 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
     catch_term = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
     if catch_term:
         signal.signal(signal.SIGTERM, signal.default_int_handler)
+    steps = 0
     try:
         if first == 0:
             record()
         for target in times[max(first, 1):]:
             while state.time < target - 1e-9 * max(target, 1.0):
                 dt = min(scene.simulation.dt, target - state.time)
-                simulation.step(state, dt)
+                try:
+                    simulation.step(state, dt)
+                except StepFailed as err:
+                    raise StepFailed(f"{scene.simulation.name}: step {steps + 1}: {err}; the {len(recorded['time'])} "
+                                     f"frames written so far are kept") from err
+                steps += 1
                 if bar is not None:
                     bar.update(state.time, time.perf_counter() - start)
             state.time = float(target)
@@ -278,7 +289,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         if bar is not None:
             bar.close()
         if writer is not None:
-            writer.close(complete, wall)
+            writer.close(complete, wall, simulation.log.as_dict())
     files = {}
     if write_files:
         files["h5"] = h5_path

@@ -356,3 +356,50 @@ def plot_pattern(h5_path, times_s, out_path) -> Path:
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_path, dpi=150)
     return out_path
+
+
+def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, elevation: float = 22.0, azimuth: float = -60.0) -> Path:
+    """A 3D picture of the deformed surfaces at the frame nearest time_s (s), coloured by cis
+    fraction (blue trans, yellow cis), with the light directions drawn as arrows. Quads facing
+    away from the viewer are dropped; beyond max_quads the picture keeps every k-th quad."""
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    h5_path = Path(h5_path)
+    with h5py.File(h5_path, "r", libver="latest", swmr=True) as f:
+        T = frame_count(f)
+        times = f["time"][:T]
+        k = int(np.argmin(np.abs(times - time_s)))
+        quads = f["surface_quads"][...]
+        points = f["surface_positions"][k].astype(np.float64)
+        trans = f["surface_trans_fraction"][k].astype(np.float64)
+        directions = f["lights/direction"][...] if "lights/direction" in f else np.zeros((0, 3))
+        name = read_attr_str(f.attrs, "name", h5_path.stem)
+    p = points[quads]  # (B, 4, 3)
+    view = np.array([np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
+                     np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)), np.sin(np.radians(elevation))])
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    keep = np.nonzero(normal @ view > 0)[0]
+    if len(keep) > max_quads:
+        keep = keep[:: int(np.ceil(len(keep) / max_quads))]
+    colours = cis_rgb(trans[quads[keep]].mean(axis=1))
+    fig = Figure(figsize=(7, 7), dpi=130)
+    ax = fig.add_subplot(projection="3d")
+    ax.add_collection3d(Poly3DCollection(p[keep], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    span = (hi - lo).max()
+    centre = 0.5 * (lo + hi)
+    for d in directions:  # arrows coming from the light, ending at the scene
+        start = centre - 0.7 * span * d
+        ax.quiver(*start, *(0.4 * span * d), color="violet", arrow_length_ratio=0.2, linewidth=1.5)
+    for axis, c in zip("xyz", centre):
+        getattr(ax, f"set_{axis}lim")(c - span / 2, c + span / 2)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elevation, azim=azimuth)
+    ax.set_xlabel("x (um)")
+    ax.set_ylabel("y (um)")
+    ax.set_zlabel("z (um)")
+    ax.set_title(f"{name} at t = {times[k]:.0f} s (blue: trans, yellow: cis; arrows: light)", fontsize=9)
+    out_path = Path(out_path)
+    fig.savefig(out_path)
+    return out_path
