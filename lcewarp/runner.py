@@ -78,11 +78,12 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         device = resolve_device(device or sim.device)
     except ValueError as err:
         raise SceneError(f"simulation.device: {err}") from None
+    _check_memory(estimated_hexes(scene), device)  # before voxelizing anything
     try:
         structures, names, rest_centers = structures_from_scene(scene)
     except ValueError as err:
         raise SceneError(str(err)) from None
-    _check_memory(structures, device)
+    _check_memory(sum(int(s.cells.sum()) for s in structures), device)
     mesh = build_hex_mesh(structures)
     m = scene.material
     material = Material(kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta,
@@ -112,12 +113,26 @@ BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4
 BYTES_PER_NODE = 27 * 72 + 20 * 24 + 72 + 64
 
 
-def _check_memory(structures, device: str) -> None:
+def estimated_hexes(scene: Scene) -> int:
+    """Hexes the scene will voxelize into, from its dimensions alone (no voxelization)."""
+    total = 0.0
+    for st in scene.structures:
+        v = getattr(st, "voxel", None) or scene.simulation.voxel
+        if st.type == "post":
+            total += (st.size / v) ** 2 * st.height / v
+        elif st.type == "array":
+            total += sum((p.size / v) ** 2 * p.height / v for p in st.expand())
+        elif st.type == "jointed":
+            arms = {"T": 2, "L": 2, "V": 2, "X": 4}.get(st.shape, getattr(st, "fronds", 5) + 1)
+            total += arms * st.arm_length * st.width * st.thickness / v**3
+    return int(total)
+
+
+def _check_memory(hexes: int, device: str) -> None:
+    """Refuse a mesh that would not fit the device, before any heavy work."""
     import warp as wp
 
-    hexes = sum(int(s.cells.sum()) for s in structures)
-    nodes = sum(int(np.prod(np.array(s.cells.shape) + 1)) for s in structures)  # upper bound
-    need = hexes * BYTES_PER_HEX + nodes * BYTES_PER_NODE
+    need = hexes * (BYTES_PER_HEX + BYTES_PER_NODE)  # about one node per hex in voxel solids
     d = wp.get_device(device)
     if d.is_cuda:
         available = d.total_memory

@@ -86,3 +86,34 @@ def test_missing_and_malformed_files(tmp_path):
     bad.write_text("[simulation\nname = 1")
     with pytest.raises(SceneError, match="not valid TOML"):
         load_scene(bad)
+
+
+def test_more_malformed_scenes_fail_early():
+    """Together with BAD above: over 30 distinct malformed scenes, each a SceneError naming its field."""
+    cases = [
+        ({"structures": 3}, "structures"),
+        ({"structures": [{"type": "post", "center": [float("nan"), 0.0]}]}, "structures[0].center"),
+        ({"lights": [{"intensity": "bright"}]}, "lights[0].intensity"),
+        ({"output": {"dir": 5}}, "output.dir"),
+        ({"simulation": {"name": "has spaces"}}, "simulation.name"),
+        ({"material": {"tau": -3.0}}, "material.tau"),
+        ({"effects": {"mechanics": "maybe"}}, "effects.mechanics"),
+        ({"simulation": {"temperature_schedule": [[0.0, 60.0], [0.0, 80.0]]}}, "increase"),
+        ({"simulation": {"temperature_schedule": [[0.0, 95.0]]}}, "T_NI"),
+        ({"bogus_section": {}}, "bogus_section"),
+    ]
+    for sections, needle in cases:
+        with pytest.raises(SceneError) as err:
+            load_scene(minimal(**sections))
+        assert needle in str(err.value), (sections, str(err.value))
+    assert len(BAD) + len(cases) >= 30
+
+
+def test_a_mesh_beyond_device_memory_is_refused_before_voxelizing():
+    from lcewarp.runner import build, estimated_hexes
+
+    scene = load_scene(minimal(simulation={"voxel": 0.01, "device": "cpu"},
+                               structures=[{"type": "post", "size": 30.0, "height": 150.0}]))
+    assert estimated_hexes(scene) > 1e11
+    with pytest.raises(SceneError, match="GiB"):
+        build(scene, "cpu")
