@@ -24,7 +24,7 @@ import warp as wp  # noqa: E402
 from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
 from lcewarp.kernels import hex8  # noqa: E402
-from lcewarp.mechanics import EquilibriumSolver  # noqa: E402
+from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
@@ -38,12 +38,12 @@ def activation(mesh, cis):
     return np.where(x > xmax[s] - 6.0 - 1e-9, 1.0 - cis, 1.0)
 
 
-def run_case(device: str, posts: int, bandwidth: float):
+def run_case(device: str, posts: int, bandwidth: float, preconditioner: str = "jacobi"):
     t0 = time.perf_counter()
     mesh = post_array_mesh(posts)
     model = Model(mesh, device=device)
     build_s = time.perf_counter() - t0
-    solver = EquilibriumSolver(model)
+    solver = EquilibriumSolver(model, SolverOptions(preconditioner=preconditioner))
     state = State(model, trans_fraction=activation(mesh, 0.3))
     wp.synchronize_device(device)
     t0 = time.perf_counter()
@@ -75,6 +75,7 @@ def run_case(device: str, posts: int, bandwidth: float):
     spmv_bytes = B * (72 + 4) + N * (24 + 24 + 24 + 4)
     return {
         "posts": posts,
+        "precond": preconditioner,
         "hexes": E,
         "dofs": 3 * N,
         "build s": f"{build_s:.2f}",
@@ -95,12 +96,13 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, nargs="+", default=[1])
+    p.add_argument("--preconditioners", default="jacobi,multigrid")
     a = p.parse_args()
     device = setup(a.device)
     bandwidth = copy_bandwidth(device, 1024 if wp.get_device(device).is_cuda else 256)
     print(device_line(device))
     print(f"measured copy bandwidth: {bandwidth / 1e9:.0f} GB/s (read + write)")
-    rows = [run_case(device, n, bandwidth) for n in a.posts]
+    rows = [run_case(device, n, bandwidth, pc) for n in a.posts for pc in a.preconditioners.split(",")]
     print_table("mechanics (30x30x150 um posts, 3 um voxels; float64)", rows)
 
 

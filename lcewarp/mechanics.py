@@ -108,8 +108,10 @@ class EquilibriumSolver:
         # Per-solver copy of the kernel constants: the thermal order scale changes with temperature.
         self.material_params = model.material.kernel_params()
         self._use_graph = wp.get_device(model.device).is_cuda
-        self._pcg_graph = None
+        self._pcg_graphs = {}
         self._multigrid = None
+        self._jacobi_only = False
+        self.preconditioner_fallbacks = 0
         voxel = float(np.max(model.mesh.voxel_sizes))
         # Round-off noise of the total energy (pJ): deformation gradients come from absolute
         # coordinates, so each carries ~eps * extent / voxel of error, times the stiffest modulus
@@ -238,7 +240,7 @@ class EquilibriumSolver:
         return self._multigrid
 
     def _precondition(self, r, z) -> None:
-        mg = self.multigrid
+        mg = None if self._jacobi_only else self.multigrid
         if mg is not None:
             mg.apply(r, z)
         else:
@@ -268,19 +270,34 @@ class EquilibriumSolver:
         CUDA graph with a device-side while node: no host round trip per iteration.
         """
         assert rhs is self.rhs
-        self.cg_rel_tol.fill_(float(rel_tol))
-        if self._use_graph:
-            if self._pcg_graph is None:
-                with wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
-                    self._pcg_loop()
-                self._pcg_graph = capture.graph
-            wp.capture_launch(self._pcg_graph)
-        else:
-            self._pcg_loop()
-        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
+        iterations, negative = self._run_pcg(rel_tol)
+        if negative and self.multigrid is not None and not self._jacobi_only:
+            # The V-cycle's coarse operators date from the first Newton step; far from it the
+            # preconditioner can lose definiteness: redo this solve with block Jacobi.
+            self.preconditioner_fallbacks += 1
+            self._jacobi_only = True
+            try:
+                extra, negative = self._run_pcg(rel_tol)
+            finally:
+                self._jacobi_only = False
+            iterations += extra
         if negative and iterations == 0:
             wp.copy(self.direction, self.cg_p)  # p = z0 = M^-1 rhs
         return iterations, bool(negative)
+
+    def _run_pcg(self, rel_tol: float) -> tuple[int, int]:
+        self.cg_rel_tol.fill_(float(rel_tol))
+        if self._use_graph:
+            key = "jacobi" if self._jacobi_only or self.multigrid is None else "multigrid"
+            if key not in self._pcg_graphs:
+                with wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
+                    self._pcg_loop()
+                self._pcg_graphs[key] = capture.graph
+            wp.capture_launch(self._pcg_graphs[key])
+        else:
+            self._pcg_loop()
+        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
+        return iterations, negative
 
     def _pcg_loop(self) -> None:
         m = self.model

@@ -73,7 +73,9 @@ def coarsen(mesh, fixed: np.ndarray):
         ch = lookup[np.ravel_multi_index(parent_cell.T, cells_c.shape)]
         corners = cmesh.hexes[ch]  # (n, 8)
         c0 = cmesh.rest_positions[corners[:, 0]]
-        xi = (mesh.rest_positions[n0:n1] - c0) / (2 * structures[s].voxel)
+        # Fine nodes sit at 0, 1/2 or 1 of a coarse cell: snap, so that far corners get an exact
+        # zero weight (round-off "1e-16" weights would fill the Galerkin products in).
+        xi = np.round(2.0 * (mesh.rest_positions[n0:n1] - c0) / (2 * structures[s].voxel)) / 2.0
         w = np.prod(np.where(HEX_CORNERS[None, :, :] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
         parents[n0:n1] = corners
         weights[n0:n1] = w
@@ -89,6 +91,11 @@ def coarsen(mesh, fixed: np.ndarray):
         exact = np.isclose(w, 1.0)
         rows, cols = np.nonzero(exact)
         cfixed[corners[rows, cols]] |= fine_fixed[rows]
+    # Coarse nodes no fine node interpolates from (beyond the fine body) carry no stiffness in
+    # the Galerkin operator: constrain them so every coarse operator stays invertible.
+    referenced = np.zeros(cmesh.node_count, dtype=bool)
+    referenced[parents[weights > 1e-12]] = True
+    cfixed[~referenced] = True
     return cmesh, cfixed, parents, weights
 
 
@@ -120,7 +127,7 @@ def _prolongation_bsr(parents, weights, fine_fixed, coarse_fixed, coarse_count: 
     either side are cut, so P^T A P acts on free components only."""
     from warp.sparse import bsr_from_triplets
 
-    rows, k = np.nonzero((parents >= 0) & (weights > 0))
+    rows, k = np.nonzero((parents >= 0) & (weights > 1e-12))
     cols = parents[rows, k]
     mask = (~fine_fixed[rows]).astype(np.float64) * (~coarse_fixed[cols]).astype(np.float64)
     blocks = np.zeros((len(rows), 3, 3))
@@ -128,6 +135,21 @@ def _prolongation_bsr(parents, weights, fine_fixed, coarse_fixed, coarse_count: 
     return bsr_from_triplets(len(parents), coarse_count, wp.array(rows.astype(np.int32), dtype=wp.int32, device=device),
                              wp.array(cols.astype(np.int32), dtype=wp.int32, device=device),
                              wp.array(blocks, dtype=wp.mat33d, device=device), prune_numerical_zeros=False)
+
+
+def _compact(matrix, rows: int):
+    """(row_offsets, columns, values) of a BSR product with duplicate (row, column) blocks summed
+    and columns sorted in each row (the product may list a block once per contributing term)."""
+    nnz = matrix.nnz_sync()
+    offsets = matrix.offsets.numpy()
+    cols = matrix.columns.numpy()[:nnz].astype(np.int64)
+    vals = matrix.values.numpy()[:nnz]
+    block_rows = np.repeat(np.arange(rows, dtype=np.int64), np.diff(offsets))
+    keys, inverse = np.unique(block_rows * rows + cols, return_inverse=True)
+    summed = np.zeros((len(keys), 3, 3))
+    np.add.at(summed, inverse, vals)
+    row_offsets = np.searchsorted(keys // rows, np.arange(rows + 1)).astype(np.int32)
+    return row_offsets, (keys % rows).astype(np.int32), summed
 
 
 class MultigridPreconditioner:
@@ -165,11 +187,11 @@ class MultigridPreconditioner:
             prev.parents = wp.array(parents, dtype=wp.int32, device=device)
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
             P = _prolongation_bsr(parents, weights, fixed, cfixed, cmesh.node_count, device)
-            A = bsr_mm(bsr_transposed(P), bsr_mm(A, P))
-            nnz = A.nnz_sync()
-            ro, cols = A.offsets.numpy(), A.columns.numpy()[:nnz]
+            product = bsr_mm(bsr_transposed(P), bsr_mm(A, P))
+            ro, cols, vals = _compact(product, cmesh.node_count)
+            A = _bsr(cmesh.node_count, cmesh.node_count, ro, cols, wp.array(vals, dtype=wp.mat33d, device=device), device)
             lv = Level(cmodel, wp.array(ro, dtype=wp.int32, device=device), wp.array(cols, dtype=wp.int32, device=device),
-                       wp.clone(A.values[:nnz]))
+                       wp.array(vals, dtype=wp.mat33d, device=device))
             diag = np.array([ro[i] + np.searchsorted(cols[ro[i]:ro[i + 1]], i) for i in range(cmesh.node_count)], dtype=np.int32)
             with wp.ScopedDevice(device):
                 lv.inverse = wp.zeros(cmesh.node_count, dtype=wp.mat33d)
