@@ -118,10 +118,12 @@ def parser() -> argparse.ArgumentParser:
     x.set_defaults(func=_export_xdmf)
 
     from lcewarp import study, sweep_cli, tracking_cli
+    from lcewarp.reduced import tiers
 
     tracking_cli.register(sub)
     study.register(sub)
     sweep_cli.register(sub)
+    tiers.register(sub)
     return p
 
 

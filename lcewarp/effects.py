@@ -59,13 +59,13 @@ class EffectPlan:
         self.decisions[name] = {"ran": bool(ran), "why": why}
 
 
-# Largest free strain of fully isomerized material per unit beta: alpha / (2 mu) * max|Q| * 1.5
-# (shear of an oblique director included): bounds the curvature of a post.
 def tilt_bound(size: float, height: float, alpha_ratio: float, beta: float) -> float:
-    """Upper bound (rad) of the tilt of a post's axis: curvature <= 2 eps / size over the height,
-    plus the shear tilt 2 eps, eps = 1.5 alpha beta / (2 mu) the largest free strain."""
+    """Upper bound (rad) of the tilt of a post's axis: the largest bimorph curvature
+    1.5 eps / size (two bonded layers of equal stiffness, Timoshenko's bimetal at its optimal
+    thickness ratio) over the whole height, plus the shear tilt 2 eps, with
+    eps = 1.5 alpha beta / (2 mu) the largest free strain of fully isomerized material."""
     eps = 1.5 * alpha_ratio * beta / 2.0
-    return min(math.pi, 2.0 * eps * height / size + 2.0 * eps)
+    return min(math.pi, 1.5 * eps * height / size + 2.0 * eps)
 
 
 def _light_elevation(direction) -> float:

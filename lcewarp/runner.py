@@ -121,7 +121,7 @@ def estimated_hexes(scene: Scene) -> int:
         if st.type == "post":
             total += (st.size / v) ** 2 * st.height / v
         elif st.type == "array":
-            total += sum((p.size / v) ** 2 * p.height / v for p in st.expand())
+            total += sum((p.size / v) ** 2 * p.height / v for p in st.expand()[1])
         elif st.type == "jointed":
             arms = {"T": 2, "L": 2, "V": 2, "X": 4}.get(st.shape, getattr(st, "fronds", 5) + 1)
             total += arms * st.arm_length * st.width * st.thickness / v**3
