@@ -633,6 +633,10 @@ def load_scene(source: str | Path | dict, overrides: list[str] | None = None) ->
         except tomllib.TOMLDecodeError as err:
             raise SceneError(f"scene file {str(path)!r} is not valid TOML: {err}") from None
         name = str(path)
+        # Files a scene names (custom-array CSVs, meshes) are relative to the scene file.
+        for st in data.get("structures", []) if isinstance(data.get("structures"), list) else []:
+            if isinstance(st, dict) and isinstance(st.get("file"), str) and not Path(st["file"]).is_absolute():
+                st["file"] = str((path.parent / st["file"]).resolve())
     data = apply_overrides(data, overrides)
     try:
         return Scene.model_validate(data)

@@ -34,6 +34,8 @@ CASES = {
     "nearly-incompressible.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
     "grazing-light.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
     "axial-light.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
+    "anchored-arm-end.toml": ["simulation.voxel=6.0", "structures.0.arm_length=60.0", "structures.0.width=18.0",
+                              "structures.0.thickness=18.0", "structures.0.anchor_radius=9.0", "simulation.duration=24.0", "simulation.dt=4.0"],
     "dense-array.toml": ["simulation.voxel=6.0", "simulation.duration=24.0", "simulation.dt=4.0"]
     + [f"structures.{k}.size=12.0" for k in range(9)] + [f"structures.{k}.height=48.0" for k in range(9)]
     + [f"structures.{k}.center=[{16.0 * (k % 3)}, {16.0 * (k // 3)}]" for k in range(9)],

@@ -117,3 +117,14 @@ def test_a_mesh_beyond_device_memory_is_refused_before_voxelizing():
     assert estimated_hexes(scene) > 1e11
     with pytest.raises(SceneError, match="GiB"):
         build(scene, "cpu")
+
+
+def test_files_named_by_a_scene_are_relative_to_it(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "centres.csv").write_text("x,y\n0,0\n100,0\n")
+    scene = tmp_path / "sub" / "custom.toml"
+    scene.write_text('[[structures]]\ntype = "array"\nlayout = "custom"\nfile = "centres.csv"\n'
+                     'post = { size = 12.0, height = 30.0 }\n')
+    s = load_scene(scene)
+    assert Path(s.structures[0].file) == (tmp_path / "sub" / "centres.csv").resolve()
+    assert len(s.structure_names()) == 2
