@@ -52,10 +52,11 @@ def per_step(data, overrides, device):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
+    p.add_argument("--cases", default="lone post,16 posts, 300 um apart", help="which scenes, ';'-separated")
     a = p.parse_args()
     device = setup(a.device)
     rows = []
-    for kind in ("lone post", "16 posts, 300 um apart"):
+    for kind in a.cases.replace("post,16", "post;16").split(";"):
         auto, ran = per_step(scene(kind, device), [], device)
         forced, _ = per_step(scene(kind, device), FORCED, device)
         rows.append({"scene": kind, "auto ms/step": f"{1e3 * auto:.1f}", "all on ms/step": f"{1e3 * forced:.1f}",

@@ -17,7 +17,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
 from common import device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
 from lcewarp.light import LightTransport, lamp_pair  # noqa: E402

@@ -23,7 +23,6 @@ import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
-from lcewarp.kernels import hex8  # noqa: E402
 from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402

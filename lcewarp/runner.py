@@ -273,10 +273,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
     start = time.perf_counter()
     complete = False
     interrupted = None
-    # SIGTERM (a scheduler stopping the job) ends the run as cleanly as Ctrl-C does.
-    catch_term = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
-    if catch_term:
-        signal.signal(signal.SIGTERM, signal.default_int_handler)
+    restore_term = sigterm_as_interrupt()
     steps = 0
     try:
         if first == 0:
@@ -299,8 +296,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         interrupted = err
     finally:
         wall = time.perf_counter() - start
-        if catch_term:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        restore_term()
         if bar is not None:
             bar.close()
         if writer is not None:
@@ -319,6 +315,20 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         raise RunInterrupted(result) from interrupted
     wp.synchronize_device(model.device)
     return result
+
+
+def sigterm_as_interrupt():
+    """Make SIGTERM (a scheduler stopping the job) end a run as cleanly as Ctrl-C does; returns
+    the function that restores the default. Only the main thread can install signal handlers."""
+    install = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    if install:
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+    def restore() -> None:
+        if install:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    return restore
 
 
 class RunInterrupted(KeyboardInterrupt):

@@ -8,7 +8,7 @@ import pytest
 import warp as wp
 
 import lcewarp
-from lcewarp.effects import order_parameter, plan_effects, structure_geometry
+from lcewarp.effects import order_parameter, structure_geometry
 from lcewarp.geometry import build_hex_mesh, post_structure
 from lcewarp.light import DirectionalLight
 from lcewarp.material import Material

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,7 +116,7 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
     :class:`lcewarp.runner.Result` (time s, tip (T, P, 3) um, twist (T, P) deg, fields per surface
     node) and, with write_files, ``<out_dir>/<name>.h5`` plus the USD stage and plots as the scene's
     [output] asks (no XDMF: the reduced models have no hexes)."""
-    from lcewarp.runner import Result, RunInterrupted, frame_times
+    from lcewarp.runner import Result, RunInterrupted, frame_times, sigterm_as_interrupt
     from lcewarp.scene import SceneError
 
     model = scene.simulation.model
@@ -156,9 +154,7 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
 
         bar = tqdm(total=float(times[-1]), unit="s sim", desc=scene.simulation.name,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
-    catch_term = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
-    if catch_term:
-        signal.signal(signal.SIGTERM, signal.default_int_handler)
+    restore_term = sigterm_as_interrupt()
     start = time.perf_counter()
     complete, interrupted = False, None
     try:
@@ -172,8 +168,7 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
         interrupted = err
     finally:
         wall = time.perf_counter() - start
-        if catch_term:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        restore_term()
         if bar is not None:
             bar.close()
         if writer is not None:

@@ -205,7 +205,7 @@ def fit_discrete(references, parameters=FIT_PARAMETERS, start: dict | None = Non
         values = dict(zip(names, np.exp(log_x)))
         out = []
         for scene, reference in references:
-            overrides = [f"simulation.model=discrete", "output.usd=false", "output.xdmf=false", "output.plots=false"]
+            overrides = ['simulation.model="discrete"', "output.usd=false", "output.xdmf=false", "output.plots=false"]
             overrides += [f"reduced.{n}={float(v)!r}" for n, v in values.items()]
             variant = load_scene(scene.model_dump(mode="json", exclude_none=True), overrides)
             out.append(lateral_difference(lcewarp.run(variant, device=device, write_files=False), reference).ravel())
@@ -245,7 +245,7 @@ def fit_discrete(references, parameters=FIT_PARAMETERS, start: dict | None = Non
 
 def _tiers_command(args) -> int:
     out_dir = Path(args.out or "results")
-    references, rows = [], []
+    references = []
     for path in args.scenes:
         tiers = run_tiers(path, models=args.models, overrides=args.set, out_dir=out_dir, device=args.device, reuse=not args.no_reuse)
         s = tiers.summary()
