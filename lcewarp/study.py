@@ -109,17 +109,22 @@ def run_study(scene_path, knobs=KNOBS, device=None, out_dir="results", base_over
         for i in range(depth):
             ov = base + [o for k in together for o in _override(k, ladder[k][i - depth + len(ladder[k])], scene)]
             plan.append(StudyRun("combined", i, ov))
-    for r in plan:
-        try:
-            s = load_scene(scene_path, r.overrides)
-            t0 = time.perf_counter()
-            res = lcewarp.run(s, device=device, write_files=False)
-            r.wall_time = time.perf_counter() - t0
-            r.time, r.tip, r.twist = res.time, res.tip, res.twist
-        except Exception as err:  # a tier that does not apply (e.g. analytic for an array), a failed run
-            r.failed = f"{type(err).__name__}: {err}".splitlines()[0][:200]
-        if progress:
-            print(f"  {r.knob:9s} {str(r.value):20s} " + (f"{r.wall_time:8.2f} s" if not r.failed else f"skipped: {r.failed}"), flush=True)
+    try:
+        for r in plan:
+            try:
+                s = load_scene(scene_path, r.overrides)
+                t0 = time.perf_counter()
+                res = lcewarp.run(s, device=device, write_files=False)
+                r.wall_time = time.perf_counter() - t0
+                r.time, r.tip, r.twist = res.time, res.tip, res.twist
+            except Exception as err:  # a tier that does not apply (e.g. analytic for an array), a failed run
+                r.failed = f"{type(err).__name__}: {err}".splitlines()[0][:200]
+            if progress:
+                print(f"  {r.knob:9s} {str(r.value):20s} " + (f"{r.wall_time:8.2f} s" if not r.failed else f"skipped: {r.failed}"), flush=True)
+    except KeyboardInterrupt:  # keep what ran: the table and plot of the finished runs
+        for r in plan:
+            if r.time is None and not r.failed:
+                r.failed = "not run (interrupted)"
     # Reference of each ladder: its most accurate run (the last one that ran).
     for knob in {r.knob for r in plan}:
         runs = [r for r in plan if r.knob == knob and not r.failed]
