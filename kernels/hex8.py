@@ -194,8 +194,9 @@ def element_hessian(
             xi = gauss_point(g)
             J0 = reference_jacobian(X, xi)
             detJ0 = wp.determinant(J0)
-            Jt = wp.transpose(wp.inverse(J0))
-            F = reference_jacobian(x, xi) @ wp.inverse(J0)
+            J0inv = wp.inverse(J0)
+            Jt = wp.transpose(J0inv)
+            F = reference_jacobian(x, xi) @ J0inv
             cofF = cofactor(F)
             V0 += detJ0
             v += detJ0 * wp.determinant(F)

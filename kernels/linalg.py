@@ -179,26 +179,6 @@ def dot_serial(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp
 
 
 @wp.kernel(enable_backward=False)
-def jacobi_smooth(
-    rhs: wp.array(dtype=wp.vec3d),
-    Ae: wp.array(dtype=wp.vec3d),
-    inverse: wp.array(dtype=wp.mat33d),
-    omega: wp.float64,
-    e: wp.array(dtype=wp.vec3d),
-):
-    """e += omega D^-1 (rhs - A e), damped block Jacobi (constrained components stay 0)."""
-    i = wp.tid()
-    e[i] = e[i] + omega * (inverse[i] @ (rhs[i] - Ae[i]))
-
-
-@wp.kernel(enable_backward=False)
-def block_diagonal_apply_scaled(inverse: wp.array(dtype=wp.mat33d), r: wp.array(dtype=wp.vec3d), omega: wp.float64, e: wp.array(dtype=wp.vec3d)):
-    """e = omega D^-1 r (the first smoothing sweep from e = 0)."""
-    i = wp.tid()
-    e[i] = omega * (inverse[i] @ r[i])
-
-
-@wp.kernel(enable_backward=False)
 def residual_to(rhs: wp.array(dtype=wp.vec3d), Ae: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
     i = wp.tid()
     out[i] = rhs[i] - Ae[i]

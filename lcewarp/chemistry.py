@@ -25,7 +25,6 @@ class Isomerization:
         self.relaxation_rate = 0.0 if math.isinf(relaxation_time) else 1.0 / relaxation_time
         with wp.ScopedDevice(model.device):
             self.scratch = wp.zeros(model.node_count, dtype=wp.float64)
-        self.kernel_launches = 0
 
     def advance(self, trans_fraction, intensity, dt: float, out=None) -> None:
         """n_t(t + dt) into ``out`` (default: in place) for ``intensity`` (mW/cm^2) held over dt (s)."""
@@ -37,6 +36,5 @@ class Isomerization:
             outputs=[target],
             device=self.model.device,
         )
-        self.kernel_launches += 1
         if out is None:
             wp.copy(trans_fraction, target)

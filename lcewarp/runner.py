@@ -56,6 +56,8 @@ class Setup:
     names: list
     rest_centers: np.ndarray
     effects: dict
+    surface_nodes: np.ndarray  # boundary nodes (indices into the mesh's nodes)
+    surface_quads: np.ndarray  # boundary quads as indices into surface_nodes
 
 
 def build(scene: Scene, device: str | None = None) -> Setup:
@@ -104,7 +106,9 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
         skip_steady=plan.ran("skip_steady"),
     )
-    return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects)
+    surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
+    return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects,
+                 surface_nodes, surface_quads.reshape(-1, 4))
 
 
 # Device memory per hex and per node of the model and solver (bytes), measured from the arrays
@@ -151,7 +155,6 @@ def _header(setup: Setup, fields):
     from lcewarp.record.hdf5 import ResultHeader
 
     mesh = setup.mesh
-    surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
     import warp as wp
 
     from lcewarp import __version__
@@ -171,8 +174,8 @@ def _header(setup: Setup, fields):
     }
     return ResultHeader(
         rest_positions=mesh.rest_positions, hexes=mesh.hexes, structure_of_node=mesh.structure_of_node,
-        structure_names=setup.names, rest_centers=setup.rest_centers, surface_nodes=surface_nodes,
-        surface_quads=surface_quads.reshape(-1, 4), structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
+        structure_names=setup.names, rest_centers=setup.rest_centers, surface_nodes=setup.surface_nodes,
+        surface_quads=setup.surface_quads, structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
         light_directions=[l.direction for l in setup.lights], light_intensities=[l.intensity for l in setup.lights],
         light_names=[l.name for l in setup.lights], light_on_intervals=[l.on for l in setup.lights],
         fields=list(fields), attrs=attrs,
@@ -244,7 +247,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
             writer = ResultWriter(h5_path, resume=True, frames=frames)
         else:
             writer = ResultWriter(h5_path, _header(setup, fields))
-    surface_nodes = np.unique(model.mesh.boundary_quads)
+    surface_nodes = setup.surface_nodes
     top = TopFaces(model.mesh)
     recorded = {k: [] for k in ("time", "tip", "twist")}
     recorded_fields = {n: [] for n in fields}
