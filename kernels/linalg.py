@@ -124,9 +124,16 @@ def pcg_advance(
     tol2: wp.array(dtype=wp.float64),
     counters: wp.array(dtype=wp.int32),
 ):
-    """Single-thread bookkeeping after an iteration: convergence, cap, negative curvature."""
-    if pq[0] <= ZERO or rz_new[0] <= ZERO:
+    """Single-thread bookkeeping after an iteration: convergence, cap, breakdown.
+
+    counters[2]: 1 for non-positive curvature p.Hp (an indefinite Hessian), 2 for r.M^-1 r <= 0 (the
+    preconditioner is not positive definite)."""
+    if pq[0] <= ZERO:
         counters[2] = 1
+        counters[0] = 0
+        return
+    if rz_new[0] <= ZERO:
+        counters[2] = 2
         counters[0] = 0
         return
     rz[0] = rz_new[0]
@@ -281,6 +288,21 @@ def copy_vec3(src: wp.array(dtype=wp.vec3d), dst: wp.array(dtype=wp.vec3d)):
 
 
 @wp.kernel(enable_backward=False)
+def chebyshev_first(
+    rhs: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    b: wp.float64,
+    d: wp.array(dtype=wp.vec3d),
+    e: wp.array(dtype=wp.vec3d),
+):
+    """First Chebyshev step from e = 0: d = e = b D^-1 rhs."""
+    i = wp.tid()
+    di = b * (inverse[i] @ rhs[i])
+    d[i] = di
+    e[i] = di
+
+
+@wp.kernel(enable_backward=False)
 def chebyshev_step(
     rhs: wp.array(dtype=wp.vec3d),
     Ae: wp.array(dtype=wp.vec3d),
@@ -295,3 +317,57 @@ def chebyshev_step(
     di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae[i]))
     d[i] = di
     e[i] = e[i] + di
+
+
+@wp.kernel(enable_backward=False)
+def galerkin_accumulate(
+    block_rows: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat33d),
+    fixed: wp.array(dtype=wp.vec3d),
+    parents: wp.array2d(dtype=wp.int32),
+    weights: wp.array2d(dtype=wp.float64),
+    coarse_fixed: wp.array(dtype=wp.vec3d),
+    coarse_row_offsets: wp.array(dtype=wp.int32),
+    coarse_columns: wp.array(dtype=wp.int32),
+    coarse_values: wp.array(dtype=wp.mat33d),
+):
+    """coarse_values += P^T A P, one thread per block (i, j) of A (coarse_values zeroed before).
+
+    P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
+    multigrid's prolongation. The coarse pattern is fixed (from the symbolic product at build
+    time) and holds every (I, J) met here; each contribution finds its block by binary search of
+    the coarse row's sorted columns.
+    """
+    b = wp.tid()
+    i = block_rows[b]
+    j = columns[b]
+    one = wp.vec3d(ONE, ONE, ONE)
+    free_i = one - fixed[i]
+    free_j = one - fixed[j]
+    A = values[b]
+    for k in range(8):
+        I = parents[i, k]
+        wi = weights[i, k]
+        if I >= 0 and wi != ZERO:
+            left = wi * wp.cw_mul(free_i, one - coarse_fixed[I])
+            for l in range(8):
+                J = parents[j, l]
+                wj = weights[j, l]
+                if J >= 0 and wj != ZERO:
+                    right = wj * wp.cw_mul(free_j, one - coarse_fixed[J])
+                    # Binary search of J in the sorted columns of coarse row I.
+                    lo = coarse_row_offsets[I]
+                    hi = coarse_row_offsets[I + 1] - 1
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if coarse_columns[mid] < J:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    block = wp.mat33d(
+                        left[0] * A[0, 0] * right[0], left[0] * A[0, 1] * right[1], left[0] * A[0, 2] * right[2],
+                        left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
+                        left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
+                    )
+                    wp.atomic_add(coarse_values, lo, block)

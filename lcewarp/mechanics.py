@@ -57,7 +57,7 @@ class SolverOptions:
     armijo: float = 1e-4
     max_halvings: int = 30
     max_regularizations: int = 8
-    preconditioner: str = "jacobi"  # "jacobi" | "multigrid" (voxel meshes; falls back to block Jacobi)
+    preconditioner: str = "multigrid"  # "multigrid" (voxel meshes; else block Jacobi) | "jacobi"
 
 
 @dataclass
@@ -175,6 +175,8 @@ class EquilibriumSolver:
             outputs=[self.values],
             device=m.device,
         )
+        if self._multigrid is not None:
+            self._multigrid.refresh()
         self._update_preconditioner()
 
     def _update_preconditioner(self) -> None:
@@ -229,14 +231,34 @@ class EquilibriumSolver:
 
     @property
     def multigrid(self):
-        """The V-cycle preconditioner (built on first use), or None for block Jacobi."""
+        """The V-cycle preconditioner, or None for block Jacobi.
+
+        Built on first use from the stiffness of the dark body at rest, whatever the state then:
+        the parts of the hierarchy that are not refreshed per assembly (coarsest inverses, smoother
+        bounds) must not depend on the run's history, so that a resumed run repeats an
+        uninterrupted one exactly.
+        """
         if self._multigrid is None and self.options.preconditioner == "multigrid":
             from lcewarp.multigrid import MultigridPreconditioner
 
+            m = self.model
+            current, shift = wp.clone(self.values), wp.clone(self.shift)
+            dark = wp.full(m.node_count, 1.0, dtype=wp.float64, device=m.device)
+            self.values.zero_()
+            self.shift.zero_()
+            wp.launch(hex8.element_hessian, dim=m.element_count * 8,
+                      inputs=[m.rest_positions, m.rest_positions, m.hexes, m.director, dark, self.material_params, m.element_blocks],
+                      outputs=[self.values], device=m.device)
+            self._update_preconditioner()
             try:
                 self._multigrid = MultigridPreconditioner(self)
             except ValueError:  # not a voxel mesh: block Jacobi it is
                 self.options.preconditioner = "jacobi"
+            wp.copy(self.values, current)
+            wp.copy(self.shift, shift)
+            if self._multigrid is not None:
+                self._multigrid.refresh()
+            self._update_preconditioner()
         return self._multigrid
 
     def _precondition(self, r, z) -> None:
@@ -270,22 +292,24 @@ class EquilibriumSolver:
         CUDA graph with a device-side while node: no host round trip per iteration.
         """
         assert rhs is self.rhs
-        iterations, negative = self._run_pcg(rel_tol)
-        if negative and self.multigrid is not None and not self._jacobi_only:
-            # The V-cycle's coarse operators date from the first Newton step; far from it the
-            # preconditioner can lose definiteness: redo this solve with block Jacobi.
+        iterations, breakdown = self._run_pcg(rel_tol)
+        if breakdown == 2 and self.multigrid is not None and not self._jacobi_only:
+            # r.M^-1 r <= 0: the V-cycle lost definiteness (a coarsest-level inverse or a smoother
+            # bound that no longer fits the stiffness): redo this solve with block Jacobi.
             self.preconditioner_fallbacks += 1
             self._jacobi_only = True
             try:
-                extra, negative = self._run_pcg(rel_tol)
+                extra, breakdown = self._run_pcg(rel_tol)
             finally:
                 self._jacobi_only = False
             iterations += extra
+        negative = breakdown != 0
         if negative and iterations == 0:
             wp.copy(self.direction, self.cg_p)  # p = z0 = M^-1 rhs
         return iterations, bool(negative)
 
     def _run_pcg(self, rel_tol: float) -> tuple[int, int]:
+        """(iterations, breakdown): breakdown 0 none, 1 non-positive curvature, 2 indefinite preconditioner."""
         self.cg_rel_tol.fill_(float(rel_tol))
         if self._use_graph:
             key = "jacobi" if self._jacobi_only or self.multigrid is None else "multigrid"
@@ -296,8 +320,8 @@ class EquilibriumSolver:
             wp.capture_launch(self._pcg_graphs[key])
         else:
             self._pcg_loop()
-        iterations, negative = (int(v) for v in self.counters.numpy()[1:3])
-        return iterations, negative
+        iterations, breakdown = (int(v) for v in self.counters.numpy()[1:3])
+        return iterations, breakdown
 
     def _pcg_loop(self) -> None:
         m = self.model

@@ -2,13 +2,17 @@
 
 Voxel meshes nest: merging 2x2x2 cells gives a coarse voxel mesh of the same structures (a coarse
 cell exists where any of its fine cells does). Levels are tied by trilinear interpolation P from
-coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one,
-formed once from the fine stiffness of the first Newton step (the fine level smooths with the
-current Hessian).
+coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one.
+The sparsity of the products is found once (warp.sparse on the first Newton step's stiffness);
+their values are recomputed on the device after every stiffness assembly (:meth:`refresh`), since
+a coarse operator that lags the fine one (activation stiffens and softens the body) over-corrects
+and makes the V-cycle indefinite. The coarsest level's dense inverses and the smoothers'
+eigenvalue bounds are kept from the build: they tolerate the drift.
 One application is a symmetric V-cycle: Chebyshev smoothing on the block-Jacobi-scaled operator
 (the same polynomial before and after), restriction P^T of the residual, the coarse correction, prolongation; on the
 coarsest level every structure is solved exactly with a dense inverse (structures are
-independent). It is a fixed, symmetric, positive definite operator, so PCG stays valid.
+independent). Within one Newton step it is a fixed, symmetric, positive definite operator, so PCG
+stays valid (the solver falls back to block Jacobi for the step if PCG meets r.z <= 0 anyway).
 
 It replaces the O(stiffness condition) iteration counts of block Jacobi on slender posts (hundreds
 to thousands of PCG iterations per Newton step) by a few tens.
@@ -108,10 +112,13 @@ class Level:
     inverse: object = None  # block-Jacobi inverse (k > 0)
     parents: object = None  # prolongation from the next coarser level to this one
     weights: object = None
-    r: object = None
+    rhs: object = None  # restricted right-hand side (k > 0)
+    r: object = None  # residual after pre-smoothing (kept apart from rhs: post-smoothing needs both)
     e: object = None
     tmp: object = None
     d: object = None
+    diag: object = None  # index of each row's diagonal block (k > 0)
+    block_rows: object = None  # row of each block of this level's operator (source of a Galerkin product)
 
 
 def _bsr(rows: int, cols: int, row_offsets: np.ndarray, columns: np.ndarray, values, device):
@@ -158,9 +165,9 @@ class MultigridPreconditioner:
     sweeps: degree of the Chebyshev (block-Jacobi preconditioned) smoother before and after each
     coarse correction; max_coarse_nodes: coarsen until every structure has at most this many
     nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
-    products P^T A P of the fine stiffness the solver holds when the preconditioner is built (the
-    first Newton step): rediscretizing the mean-dilatation element on coarse cells gives a softer
-    operator whose correction overshoots.
+    products P^T A P of the fine stiffness, refreshed by the solver after each assembly
+    (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
+    correction overshoots).
     """
 
     def __init__(self, solver, sweeps: int = 3, max_coarse_nodes: int = 120, max_levels: int = 8):
@@ -190,22 +197,43 @@ class MultigridPreconditioner:
             product = bsr_mm(bsr_transposed(P), bsr_mm(A, P))
             ro, cols, vals = _compact(product, cmesh.node_count)
             A = _bsr(cmesh.node_count, cmesh.node_count, ro, cols, wp.array(vals, dtype=wp.mat33d, device=device), device)
+            prev_offsets = fine.row_offsets.numpy() if len(self.levels) == 1 else prev.row_offsets.numpy()
+            prev.block_rows = wp.array(np.repeat(np.arange(len(prev_offsets) - 1, dtype=np.int32), np.diff(prev_offsets)),
+                                       dtype=wp.int32, device=device)
             lv = Level(cmodel, wp.array(ro, dtype=wp.int32, device=device), wp.array(cols, dtype=wp.int32, device=device),
                        wp.array(vals, dtype=wp.mat33d, device=device))
-            diag = np.array([ro[i] + np.searchsorted(cols[ro[i]:ro[i + 1]], i) for i in range(cmesh.node_count)], dtype=np.int32)
+            diag = ro[:-1] + np.array([np.searchsorted(cols[ro[i]:ro[i + 1]], i) for i in range(cmesh.node_count)], dtype=np.int32)
             with wp.ScopedDevice(device):
+                lv.diag = wp.array(diag.astype(np.int32), dtype=wp.int32)
                 lv.inverse = wp.zeros(cmesh.node_count, dtype=wp.mat33d)
                 wp.launch(linalg.block_jacobi_inverse, dim=cmesh.node_count,
-                          inputs=[lv.values, wp.array(diag, dtype=wp.int32), cmodel.fixed, self._zero_shift], outputs=[lv.inverse])
+                          inputs=[lv.values, lv.diag, cmodel.fixed, self._zero_shift], outputs=[lv.inverse])
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
         for lv in self.levels:
             n = lv.model.node_count
             with wp.ScopedDevice(device):
-                lv.r, lv.e, lv.tmp, lv.d = (wp.zeros(n, dtype=wp.vec3d) for _ in range(4))
+                lv.rhs, lv.r, lv.e, lv.tmp, lv.d = (wp.zeros(n, dtype=wp.vec3d) for _ in range(5))
         # The smoother needs lambda_max(D^-1 A) per level (~8 here: the mean-dilatation coupling).
         self.lambda_max = [self._lambda_max(k) for k in range(len(self.levels) - 1)]
         self._coarsest_inverse(self.levels[-1])
+
+    def refresh(self) -> None:
+        """Recompute the Galerkin operators (and their block-Jacobi inverses) of the levels the
+        V-cycle smooths on from the solver's current stiffness; device only, allocation free."""
+        for k in range(1, len(self.levels) - 1):
+            fine, lv = self.levels[k - 1], self.levels[k]
+            if k == 1:
+                columns, values = self.solver.model.columns, self.solver.values
+            else:
+                columns, values = fine.columns, fine.values
+            dev = lv.model.device
+            lv.values.zero_()
+            wp.launch(linalg.galerkin_accumulate, dim=len(fine.block_rows),
+                      inputs=[fine.block_rows, columns, values, fine.model.fixed, fine.parents, fine.weights, lv.model.fixed,
+                              lv.row_offsets, lv.columns], outputs=[lv.values], device=dev)
+            wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
+                      inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 
     def _coarsest_inverse(self, lv: Level) -> None:
         """Dense inverse of every structure's operator on the coarsest level (host, once)."""
@@ -290,12 +318,11 @@ class MultigridPreconditioner:
         sigma = theta / delta
         rho = 1.0 / sigma
         if from_zero:
-            wp.launch(linalg.zero_vec3, dim=n, outputs=[e], device=dev)
-            wp.launch(linalg.zero_vec3, dim=n, outputs=[lv.tmp], device=dev)  # A e = 0
+            wp.launch(linalg.chebyshev_first, dim=n, inputs=[rhs, inv, 1.0 / theta], outputs=[lv.d, e], device=dev)
         else:
             self._matvec(k, e, lv.tmp)
-        wp.launch(linalg.zero_vec3, dim=n, outputs=[lv.d], device=dev)
-        wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, 0.0, 1.0 / theta], outputs=[lv.d, e], device=dev)
+            # a = 0: the stale (finite) direction in lv.d drops out.
+            wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, 0.0, 1.0 / theta], outputs=[lv.d, e], device=dev)
         for _ in range(self.sweeps - 1):
             self._matvec(k, e, lv.tmp)
             rho_new = 1.0 / (2.0 * sigma - rho)
@@ -315,8 +342,8 @@ class MultigridPreconditioner:
         self._matvec(k, e, lv.tmp)
         wp.launch(linalg.residual_to, dim=n, inputs=[rhs, lv.tmp], outputs=[lv.r], device=dev)
         coarse = self.levels[k + 1]
-        wp.launch(linalg.zero_vec3, dim=coarse.model.node_count, outputs=[coarse.r], device=dev)
-        wp.launch(linalg.restrict_add, dim=n, inputs=[lv.r, lv.parents, lv.weights, coarse.model.fixed], outputs=[coarse.r], device=dev)
-        self._vcycle(k + 1, coarse.r, coarse.e)
+        wp.launch(linalg.zero_vec3, dim=coarse.model.node_count, outputs=[coarse.rhs], device=dev)
+        wp.launch(linalg.restrict_add, dim=n, inputs=[lv.r, lv.parents, lv.weights, coarse.model.fixed], outputs=[coarse.rhs], device=dev)
+        self._vcycle(k + 1, coarse.rhs, coarse.e)
         wp.launch(linalg.prolong_add, dim=n, inputs=[coarse.e, lv.parents, lv.weights, m.fixed], outputs=[e], device=dev)
         self._smooth(k, rhs, e, from_zero=False)

@@ -6,6 +6,7 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``dt`` (s): the scene's dt times 4, 2, 1, 1/2, 1/4;
 - ``rtol``: relative force residual of each equilibrium, 1e-4 ... 1e-8;
 - ``coupling``: split (first order) and predictor-corrector (second order);
+- ``preconditioner``: multigrid and block Jacobi (the same answer to rtol: this knob shows cost only);
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.
 
 The error of a run is measured against the most accurate run of its ladder (finest voxel,
@@ -31,7 +32,7 @@ import numpy as np
 
 from lcewarp.scene import Scene, load_scene
 
-KNOBS = ("voxel", "dt", "rtol", "coupling", "model")
+KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "model")
 
 
 @dataclass
@@ -55,6 +56,7 @@ def ladders(scene: Scene) -> dict[str, list]:
         "dt": [4 * dt, 2 * dt, dt, dt / 2, dt / 4],
         "rtol": [1e-4, 1e-5, 1e-6, 1e-8],
         "coupling": ["split", "predictor-corrector"],
+        "preconditioner": ["jacobi", "multigrid"],
         "model": ["analytic", "discrete", "fem"],
     }
 
@@ -67,7 +69,7 @@ def _override(knob: str, value, scene: Scene) -> list[str]:
         return [f"simulation.dt={value}", f"output.frame_every={frame}"]
     if knob == "rtol":
         return [f"simulation.rtol={value}"]
-    if knob in ("coupling", "model"):
+    if knob in ("coupling", "model", "preconditioner"):
         return [f'simulation.{knob}="{value}"']
     raise ValueError(f"unknown knob {knob!r}; use one of {KNOBS}")
 
@@ -199,7 +201,7 @@ def _pareto_plot(plan, path: Path, title: str) -> None:
         return
     fig = Figure(figsize=(7, 5), dpi=120)
     ax = fig.add_subplot()
-    markers = dict(zip(list(KNOBS) + ["combined"], "osD^vP"))
+    markers = dict(zip(list(KNOBS) + ["combined"], "osD^vPX"))
     for knob in dict.fromkeys(r.knob for r in runs):
         rs = [r for r in runs if r.knob == knob]
         ax.loglog([r.wall_time for r in rs], [r.error["tip_max_um"] for r in rs], marker=markers.get(knob, "o"), ls="-", label=knob)

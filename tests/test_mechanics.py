@@ -212,7 +212,9 @@ def test_oblique_director_shears_the_post(device):
     E_yz = -(c n_c / 2 mu) (3/2) sin(theta) cos(theta): the post tilts towards -y."""
     model = post_model(device, 12.0, 60.0, 3.0, theta=55.0, phi=90.0)
     cis = 0.1
-    state, _, report = solve(model, trans_fraction=1 - cis)
+    # The problem is mirror-symmetric in x; the solver's iterates are only up to its tolerance
+    # (the multigrid's coarse cells need not share the mirror), so solve tightly to test it.
+    state, _, report = solve(model, trans_fraction=1 - cis, options=SolverOptions(rtol=1e-9))
     tip = tip_displacement(model, state)
     m = Material()
     shear = -(m.alpha * cis / (2 * m.mu)) * 1.5 * math.sin(math.radians(55)) * math.cos(math.radians(55))
@@ -322,6 +324,76 @@ def test_multigrid_preconditioner_solves_the_same_systems_in_fewer_iterations(de
     mg.apply(v, Mv)
     assert np.vdot(v.numpy(), Mu.numpy()) == pytest.approx(np.vdot(u.numpy(), Mv.numpy()), rel=1e-9)
     assert np.vdot(u.numpy(), Mu.numpy()) > 0
+
+
+def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(device, rng):
+    """With three or more levels the coarse levels smooth too: the V-cycle must still be a symmetric
+    positive definite operator (PCG's premise), on an activated, bent post's stiffness."""
+    from lcewarp.multigrid import MultigridPreconditioner
+
+    model = post_model(device, 12.0, 96.0, 3.0)
+    x = model.mesh.rest_positions[:, 0]
+    state, _, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
+    solver = EquilibriumSolver(model, SolverOptions(preconditioner="jacobi"))
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
+    assert len(mg.level_sizes) >= 4
+    free = 1 - model.fixed_mask
+    u, v = (wp.array(rng.standard_normal((model.node_count, 3)) * free, dtype=wp.vec3d, device=device) for _ in range(2))
+    Mu, Mv = wp.zeros_like(u), wp.zeros_like(v)
+    mg.apply(u, Mu)
+    mg.apply(v, Mv)
+    assert np.vdot(v.numpy(), Mu.numpy()) == pytest.approx(np.vdot(u.numpy(), Mv.numpy()), rel=1e-9)
+    # Definiteness where it is hardest: on the smooth modes the coarse levels handle, e = A^-1-ish.
+    solver.rhs.assign(rng.standard_normal((model.node_count, 3)) * free)
+    its, negative = solver.solve_linear(solver.rhs, 1e-10)
+    solver._multigrid = mg
+    its_mg, negative_mg = solver._run_pcg(1e-10)
+    assert not negative and not negative_mg
+    assert its_mg < 0.25 * its
+
+
+def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(device):
+    """After the stiffness changes, refresh() must give the same coarse operators as building the
+    hierarchy afresh from it (warp.sparse products), so the V-cycle follows the Newton iterates."""
+    from lcewarp.multigrid import MultigridPreconditioner
+
+    model = post_model(device, 12.0, 96.0, 3.0)
+    x = model.mesh.rest_positions[:, 0]
+    solver = EquilibriumSolver(model, SolverOptions(preconditioner="jacobi"))
+    state = State(model)
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
+    bent, _, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
+    solver.assemble_hessian(bent.positions, bent.trans_fraction)
+    before = [lv.values.numpy().copy() for lv in mg.levels[1:-1]]
+    mg.refresh()
+    fresh = MultigridPreconditioner(solver, max_coarse_nodes=20)
+    for k, lv in enumerate(mg.levels[1:-1], start=1):
+        expected = fresh.levels[k].values.numpy()
+        scale = np.abs(expected).max()
+        assert np.abs(lv.values.numpy() - expected).max() < 1e-12 * scale
+        assert np.abs(before[k - 1] - expected).max() > 1e-3 * scale  # the stiffness did change
+        np.testing.assert_allclose(lv.inverse.numpy(), fresh.levels[k].inverse.numpy(), rtol=1e-9, atol=1e-12 / scale)
+
+
+def test_multigrid_newton_solves_of_an_activated_post_stay_definite_and_cut_iterations(device):
+    """Newton on a strongly activated post: the refreshed V-cycle never loses definiteness (no
+    fallback to block Jacobi) and needs far fewer PCG iterations than block Jacobi."""
+    material = Material(beta=2.0)
+    iterations, results = {}, {}
+    for pc in ("jacobi", "multigrid"):
+        model = post_model(device, 12.0, 96.0, 3.0, material=material)
+        x = model.mesh.rest_positions[:, 0]
+        solver = EquilibriumSolver(model, SolverOptions(preconditioner=pc, rtol=1e-8))
+        state = State(model, trans_fraction=np.where(x > x.max() - 3.5, 0.3, 1.0))
+        report = solver.solve(state)
+        assert report.converged
+        assert solver.preconditioner_fallbacks == 0
+        iterations[pc] = report.cg_iterations
+        results[pc] = state.positions.numpy()
+    assert iterations["multigrid"] < 0.5 * iterations["jacobi"]
+    assert np.abs(results["jacobi"] - results["multigrid"]).max() < 1e-5
 
 
 def test_multigrid_newton_solve_matches_jacobi(device):

@@ -9,7 +9,7 @@ from lcewarp.geometry import JointedShape, build_hex_mesh, jointed_structure, po
 from lcewarp.geometry.meshfile import load_mesh, mesh_structure, voxelize_mesh
 from lcewarp.geometry.voxel import StructureCells
 from lcewarp.material import Material
-from lcewarp.mechanics import EquilibriumSolver
+from lcewarp.mechanics import EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
 from lcewarp.scene import SceneError, load_scene
 from lcewarp.state import State
@@ -122,7 +122,9 @@ def test_free_standing_shape_under_uniform_activation_keeps_its_anchor():
     model = Model(mesh, Material(), device="cpu")
     n_c = 0.4
     state = State(model, trans_fraction=1.0 - n_c)
-    report = EquilibriumSolver(model).solve(state)
+    # Mirror symmetry holds to the solver's tolerance (coarse multigrid cells need not share the
+    # mirrors): solve tightly so that the 1e-6 comparison below tests the mechanics.
+    report = EquilibriumSolver(model, SolverOptions(rtol=1e-10)).solve(state)
     assert report.converged
     X = mesh.rest_positions
     x = state.positions.numpy()
