@@ -3,7 +3,9 @@
     python benchmarks/bench_light.py --device cuda --posts 1 400
 
 Posts of 30x30x150 um at 3 um voxels on a square grid (75 um spacing, 6,171 nodes each), lit by
-the two-source lamp pair along the row axis (+-1 deg). The light time per step covers what a
+the two-source lamp pair along the row axis (+-1 deg), random trans fractions. Both transports:
+the hex-by-hex march (the default) and SPEC's upstream recursion, with the recursion's largest
+intensity error against the march (exact for element-wise attenuation). The light time per step covers what a
 step needs: attenuation from the trans fraction, BVH refit, one ray march per node per source,
 and the intensity sum.
 """
@@ -24,30 +26,36 @@ from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 
-def run_case(device: str, posts: int):
+def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 0.0, -0.1)):
     mesh = post_array_mesh(posts, spacing=75.0)
     model = Model(mesh, device=device)
-    lights = lamp_pair((1.0, 0.0, -0.1), 42.0)
-    light = LightTransport(model, lights)
+    lights = lamp_pair(direction, 42.0)
     rng = np.random.default_rng(0)
     state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
+    exact = LightTransport(model, lights)  # the march: exact path lengths (checked against trimesh)
+    exact.update(state, 0.0)
+    reference = state.intensity.numpy().copy()
+    light = exact if transport == "march" else LightTransport(model, lights, transport=transport)
 
     def step():
         light.invalidate()
         light.update(state, 0.0)
 
     step_s = timed(step, device, repeats=10)
+    error = np.abs(state.intensity.numpy() - reference).max() / sum(l.intensity for l in lights)
     refit_s = timed(light.bvh.refit, device, repeats=20)
-    steps = light.path_steps.numpy()
+    steps = light.path_steps.numpy() if transport == "march" else np.array([light.recursion_sweeps])
     rays = model.node_count * len(lights)
     return {
         "posts": posts,
+        "transport": transport,
+        "max |dI|/I0 vs march": f"{error:.1e}",
         "nodes": model.node_count,
         "boundary tris": len(mesh.boundary_quads) * 2,
         "light ms/step (2 src)": f"{1e3 * step_s:.2f}",
         "node rays/s": f"{rays / step_s:.3g}",
         "refit ms": f"{1e3 * refit_s:.3f}",
-        "hexes per ray (mean/max)": f"{steps.mean():.1f}/{steps.max()}",
+        "hexes per ray (mean/max) | sweeps": f"{steps.mean():.1f}/{steps.max()}" if transport == "march" else f"{steps[0]} sweeps",
     }
 
 
@@ -55,10 +63,13 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, nargs="+", default=[1])
+    p.add_argument("--transports", default="march,recursion")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    print_table("light transport (ray march + BVH, float64 march, float32 BVH)", [run_case(device, n) for n in a.posts])
+    rows = [run_case(device, n, t) for n in a.posts for t in a.transports.split(",")]
+    print_table("light transport, lamp pair along +x tilted 5.7 deg down (float32 geometry, float64 depths); "
+                "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
 
 
 if __name__ == "__main__":

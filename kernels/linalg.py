@@ -335,9 +335,9 @@ def galerkin_accumulate(
     """coarse_values += P^T A P, one thread per block (i, j) of A (coarse_values zeroed before).
 
     P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
-    multigrid's prolongation. The coarse pattern is fixed (from the symbolic product at build
-    time) and holds every (I, J) met here; each contribution finds its block by binary search of
-    the coarse row's sorted columns.
+    multigrid's prolongation. The coarse pattern (the coarse voxel mesh's node adjacency) holds
+    every (I, J) met here; each contribution finds its block by binary search of the coarse row's
+    sorted columns.
     """
     b = wp.tid()
     i = block_rows[b]
@@ -370,4 +370,5 @@ def galerkin_accumulate(
                         left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
                         left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
                     )
-                    wp.atomic_add(coarse_values, lo, block)
+                    if coarse_columns[lo] == J:
+                        wp.atomic_add(coarse_values, lo, block)

@@ -190,6 +190,148 @@ def march_optical_depth(
     path_steps[i] = steps
 
 
+@wp.func
+def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x: wp.vec3) -> wp.vec4:
+    """Interpolation weights of point x (on the face) over the face's 4 corners: barycentric on
+    the face triangle (0, 1, 2) or (0, 2, 3) that holds it (the triangulation the march uses)."""
+    n = wp.cross(p1 - p0, p2 - p0) + wp.cross(p2 - p0, p3 - p0)
+    nn = wp.dot(n, n)
+    if nn <= 0.0:
+        return wp.vec4(0.25, 0.25, 0.25, 0.25)
+    # Barycentrics from signed sub-areas projected on the face normal.
+    a = wp.dot(wp.cross(p1 - x, p2 - x), n)
+    b = wp.dot(wp.cross(p2 - x, p0 - x), n)
+    c = wp.dot(wp.cross(p0 - x, p1 - x), n)
+    if wp.min(a, wp.min(b, c)) >= -1.0e-6 * nn:
+        total = a + b + c
+        return wp.vec4(a / total, b / total, c / total, 0.0)
+    a = wp.dot(wp.cross(p2 - x, p3 - x), n)
+    b = wp.dot(wp.cross(p3 - x, p0 - x), n)
+    c = wp.dot(wp.cross(p0 - x, p2 - x), n)
+    total = a + b + c
+    return wp.vec4(a / total, 0.0, b / total, c / total)
+
+
+@wp.kernel(enable_backward=False)
+def upstream_system(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    node_element_offsets: wp.array(dtype=wp.int32),
+    node_elements: wp.array(dtype=wp.int32),
+    node_element_corner: wp.array(dtype=wp.int32),
+    attenuation: wp.array(dtype=wp.float64),
+    bvh: wp.uint64,
+    use_bvh: int,
+    triangles: wp.array(dtype=wp.int32),
+    triangle_structure: wp.array(dtype=wp.int32),
+    node_structure: wp.array(dtype=wp.int32),
+    inter_shadowing: int,
+    self_shadowing: int,
+    toward_light: wp.vec3,
+    offset: float,
+    upstream: wp.array2d(dtype=wp.int32),
+    coefficient: wp.array2d(dtype=wp.float64),
+    source: wp.array(dtype=wp.float64),
+):
+    """One row of the upstream recursion of SPEC "Light transport" per node i (transmission
+    T = I / I0): T_i = source_i + sum_k coefficient[i, k] T[upstream[i, k]].
+
+    Inside material the ray towards the light leaves the first hex through a face at path length
+    l; the crossing interpolates the face's corners (weights a_j): coefficient = exp(-lambda_e l) a_j.
+    A node whose ray starts in air takes the light leaving the boundary triangle the BVH finds
+    upstream (barycentric weights; air does not attenuate), or the source (T = 1) if none.
+    """
+    i = wp.tid()
+    w = toward_light
+    p = points[i]
+    for k in range(4):
+        upstream[i, k] = -1
+        coefficient[i, k] = wp.float64(0.0)
+    source[i] = wp.float64(0.0)
+    element = int(-1)
+    for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
+        if element < 0:
+            e = node_elements[k]
+            if enters_element(points, hexes, e, node_element_corner[k], w) == 1:
+                element = e
+    if element >= 0:
+        hit = element_exit(points, hexes, element, p, w)
+        t = hit[0]
+        if t > 0.0:
+            f = int(hit[1])
+            c0 = hexes[element, FACE_NODES[f, 0]]
+            c1 = hexes[element, FACE_NODES[f, 1]]
+            c2 = hexes[element, FACE_NODES[f, 2]]
+            c3 = hexes[element, FACE_NODES[f, 3]]
+            a = face_crossing_weights(points[c0], points[c1], points[c2], points[c3], p + t * w)
+            damp = wp.exp(-attenuation[element] * wp.float64(t))
+            upstream[i, 0] = c0
+            upstream[i, 1] = c1
+            upstream[i, 2] = c2
+            upstream[i, 3] = c3
+            for k in range(4):
+                coefficient[i, k] = damp * wp.float64(a[k])
+            return
+    # The ray starts in air (or grazes a face with no length inside): what reaches the node is
+    # what leaves the first material upstream, if any.
+    start = p + offset * w
+    for _ in range(64):
+        if use_bvh == 0:
+            break
+        q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
+        if not q.result:
+            break
+        same = triangle_structure[q.face] == node_structure[i]
+        t0 = triangles[3 * q.face + 0]
+        t1 = triangles[3 * q.face + 1]
+        t2 = triangles[3 * q.face + 2]
+        # A ray leaving along the node's own face (grazing light) re-meets that face within
+        # round-off: no light is shaded there, and linking to it would close a loop of weight 1.
+        grazing = same and (q.t <= 10.0 * offset or t0 == i or t1 == i or t2 == i)
+        if not grazing and ((same and self_shadowing != 0) or ((not same) and inter_shadowing != 0)):
+            upstream[i, 0] = triangles[3 * q.face + 0]
+            upstream[i, 1] = triangles[3 * q.face + 1]
+            upstream[i, 2] = triangles[3 * q.face + 2]
+            coefficient[i, 0] = wp.float64(q.u)
+            coefficient[i, 1] = wp.float64(q.v)
+            coefficient[i, 2] = wp.float64(1.0 - q.u - q.v)
+            return
+        start = start + (q.t + offset) * w
+    source[i] = wp.float64(1.0)
+
+
+@wp.kernel(enable_backward=False)
+def upstream_sweep(
+    upstream: wp.array2d(dtype=wp.int32),
+    coefficient: wp.array2d(dtype=wp.float64),
+    source: wp.array(dtype=wp.float64),
+    previous: wp.array(dtype=wp.float64),
+    updated: wp.array(dtype=wp.float64),
+    change: wp.array(dtype=wp.float64),
+):
+    """One Jacobi sweep of the upstream recursion: updated = source + W previous;
+    change[0] = max(change[0], max |updated - previous|)."""
+    i = wp.tid()
+    t = source[i]
+    for k in range(4):
+        j = upstream[i, k]
+        if j >= 0:
+            t += coefficient[i, k] * previous[j]
+    updated[i] = t
+    wp.atomic_max(change, 0, wp.abs(t - previous[i]))
+
+
+@wp.kernel(enable_backward=False)
+def transmission_to_depth(transmission: wp.array(dtype=wp.float64), max_optical_depth: wp.float64, optical_depth: wp.array(dtype=wp.float64)):
+    """tau = -ln T, capped at max_optical_depth (the march's cutoff)."""
+    i = wp.tid()
+    t = transmission[i]
+    if t <= wp.exp(-max_optical_depth):
+        optical_depth[i] = max_optical_depth
+    else:
+        optical_depth[i] = -wp.log(t)
+
+
 @wp.kernel(enable_backward=False)
 def accumulate_intensity(
     optical_depth: wp.array(dtype=wp.float64), incident: wp.float64, intensity: wp.array(dtype=wp.float64)

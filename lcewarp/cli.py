@@ -26,6 +26,10 @@ def _run(args) -> int:
     skipped = ", ".join(f"{k} ({v['why']})" for k, v in result.effects.items() if not v["ran"])
     print(f"{result.name}: {len(result.time)} frames, {result.wall_time:.1f} s wall on {result.device}")
     print(f"  ran: {ran}" + (f"; not run: {skipped}" if skipped else ""))
+    sim = scene.simulation
+    if sim.model == "fem":
+        print(f"  methods: light transport {sim.light_transport}, coupling {sim.coupling}, "
+              f"{sim.preconditioner} preconditioner, rtol {sim.rtol:g}")
     log = result.log
     if log is not None and log.subdivisions:
         print(f"  {len(log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")

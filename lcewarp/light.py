@@ -85,6 +85,11 @@ class LightTransport:
     photobleaching: attenuation from the current trans fraction (True) or frozen at the fresh
     value 1/l_B (False). max_optical_depth: rays stop beyond this depth: exp(-25) ~ 1e-11 of the
     incident light, which would change n_t by < 1e-7 over 10^4 s at 1000 mW/cm^2.
+    transport: "march" (each node's ray marched hex by hex to the light: exact path lengths) or
+    "recursion" (SPEC's upstream recursion: each node takes the light interpolated on the exit
+    face of its first hex, damped by exp(-lambda_e l); a sparse linear system in the nodal
+    transmissions, solved by Jacobi sweeps on the device until the largest change is below
+    recursion_tol; the interpolation blurs shadow edges over a voxel per hex crossed).
     """
 
     def __init__(
@@ -96,7 +101,13 @@ class LightTransport:
         max_optical_depth: float = 25.0,
         inter_shadowing: bool = True,
         self_shadowing: bool = True,
+        transport: str = "march",
+        recursion_tol: float = 1e-12,
     ):
+        if transport not in ("march", "recursion"):
+            raise ValueError(f"light transport must be 'march' or 'recursion', got {transport!r}")
+        self.transport = transport
+        self.recursion_tol = recursion_tol
         if shadowing is not None:
             inter_shadowing = self_shadowing = bool(shadowing)
         self.model = model
@@ -113,6 +124,15 @@ class LightTransport:
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
+            if transport == "recursion":
+                self.upstream = wp.zeros((n, 4), dtype=wp.int32)
+                self.coefficient = wp.zeros((n, 4), dtype=wp.float64)
+                self.source = wp.zeros(n, dtype=wp.float64)
+                # Per-light transmission (warm start of the next solve) and a sweep buffer.
+                self.transmission = [wp.ones(n, dtype=wp.float64) for _ in self.lights]
+                self._sweep_buffer = wp.zeros(n, dtype=wp.float64)
+                self._change = wp.zeros(1, dtype=wp.float64)
+                self.recursion_sweeps = 0
             needs_bvh = inter_shadowing or self_shadowing
             self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles) if needs_bvh else None
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
@@ -147,6 +167,10 @@ class LightTransport:
         m = self.model
         self._prepare(state)
         for k in stale:
+            if self.transport == "recursion":
+                self._solve_recursion(k)
+                self._fresh[k] = True
+                continue
             wp.launch(
                 optics.march_optical_depth,
                 dim=m.node_count,
@@ -162,6 +186,43 @@ class LightTransport:
             )
             self.kernel_launches["march"] += 1
             self._fresh[k] = True
+
+    def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
+        """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last
+        solution; the system is triangular along the ray for lattice-aligned light, so it is
+        exact after as many sweeps as the longest upstream chain)."""
+        m = self.model
+        use_bvh = self.bvh is not None
+        wp.launch(
+            optics.upstream_system,
+            dim=m.node_count,
+            inputs=[
+                self.points, m.hexes, m.node_element_offsets, m.node_elements, m.node_element_corner, self.attenuation,
+                self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
+                m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
+                wp.vec3(*self.lights[k].toward_light), float(self.offset),
+            ],
+            outputs=[self.upstream, self.coefficient, self.source],
+            device=m.device,
+        )
+        self.kernel_launches["recursion"] = self.kernel_launches.get("recursion", 0) + 1
+        old, new = self.transmission[k], self._sweep_buffer
+        sweeps = 0
+        while True:
+            self._change.zero_()
+            for _ in range(check_every):
+                wp.launch(optics.upstream_sweep, dim=m.node_count, inputs=[self.upstream, self.coefficient, self.source, old],
+                          outputs=[new, self._change], device=m.device)
+                old, new = new, old
+            sweeps += check_every
+            if float(self._change.numpy()[0]) <= self.recursion_tol or sweeps >= max_sweeps:
+                break
+        if sweeps >= max_sweeps:
+            raise RuntimeError(f"light {self.lights[k].name!r}: upstream recursion not converged in {max_sweeps} sweeps")
+        self.transmission[k], self._sweep_buffer = old, new
+        self.recursion_sweeps = sweeps
+        wp.launch(optics.transmission_to_depth, dim=m.node_count, inputs=[old, float(self.max_optical_depth)],
+                  outputs=[self.optical_depth[k]], device=m.device)
 
     def lights_on(self, t: float) -> list[int]:
         return [k for k, light in enumerate(self.lights) if light.is_on(t) and light.intensity > 0]

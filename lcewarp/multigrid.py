@@ -3,8 +3,9 @@
 Voxel meshes nest: merging 2x2x2 cells gives a coarse voxel mesh of the same structures (a coarse
 cell exists where any of its fine cells does). Levels are tied by trilinear interpolation P from
 coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one.
-The sparsity of the products is found once (warp.sparse on the first Newton step's stiffness);
-their values are recomputed on the device after every stiffness assembly (:meth:`refresh`), since
+Their sparsity is that of the coarse voxel mesh; their values are computed on the device
+(kernels/linalg.py galerkin_accumulate) and recomputed after every stiffness assembly
+(:meth:`refresh`), since
 a coarse operator that lags the fine one (activation stiffens and softens the body) over-corrects
 and makes the V-cycle indefinite. The coarsest level's dense inverses and the smoothers'
 eigenvalue bounds are kept from the build: they tolerate the drift.
@@ -121,44 +122,6 @@ class Level:
     block_rows: object = None  # row of each block of this level's operator (source of a Galerkin product)
 
 
-def _bsr(rows: int, cols: int, row_offsets: np.ndarray, columns: np.ndarray, values, device):
-    from warp.sparse import bsr_from_triplets
-
-    block_rows = np.repeat(np.arange(rows, dtype=np.int32), np.diff(row_offsets))
-    return bsr_from_triplets(rows, cols, wp.array(block_rows, dtype=wp.int32, device=device),
-                             wp.array(columns, dtype=wp.int32, device=device), values, prune_numerical_zeros=False)
-
-
-def _prolongation_bsr(parents, weights, fine_fixed, coarse_fixed, coarse_count: int, device):
-    """P as BSR (fine x coarse, 3x3 blocks w diag(free_f * free_c)): constrained components of
-    either side are cut, so P^T A P acts on free components only."""
-    from warp.sparse import bsr_from_triplets
-
-    rows, k = np.nonzero((parents >= 0) & (weights > 1e-12))
-    cols = parents[rows, k]
-    mask = (~fine_fixed[rows]).astype(np.float64) * (~coarse_fixed[cols]).astype(np.float64)
-    blocks = np.zeros((len(rows), 3, 3))
-    blocks[:, [0, 1, 2], [0, 1, 2]] = weights[rows, k][:, None] * mask
-    return bsr_from_triplets(len(parents), coarse_count, wp.array(rows.astype(np.int32), dtype=wp.int32, device=device),
-                             wp.array(cols.astype(np.int32), dtype=wp.int32, device=device),
-                             wp.array(blocks, dtype=wp.mat33d, device=device), prune_numerical_zeros=False)
-
-
-def _compact(matrix, rows: int):
-    """(row_offsets, columns, values) of a BSR product with duplicate (row, column) blocks summed
-    and columns sorted in each row (the product may list a block once per contributing term)."""
-    nnz = matrix.nnz_sync()
-    offsets = matrix.offsets.numpy()
-    cols = matrix.columns.numpy()[:nnz].astype(np.int64)
-    vals = matrix.values.numpy()[:nnz]
-    block_rows = np.repeat(np.arange(rows, dtype=np.int64), np.diff(offsets))
-    keys, inverse = np.unique(block_rows * rows + cols, return_inverse=True)
-    summed = np.zeros((len(keys), 3, 3))
-    np.add.at(summed, inverse, vals)
-    row_offsets = np.searchsorted(keys // rows, np.arange(rows + 1)).astype(np.int32)
-    return row_offsets, (keys % rows).astype(np.int32), summed
-
-
 class MultigridPreconditioner:
     """V-cycle preconditioner for an :class:`EquilibriumSolver` (see module docstring).
 
@@ -171,8 +134,6 @@ class MultigridPreconditioner:
     """
 
     def __init__(self, solver, sweeps: int = 3, max_coarse_nodes: int = 120, max_levels: int = 8):
-        from warp.sparse import bsr_mm, bsr_transposed
-
         from lcewarp.model import Model
 
         self.solver = solver
@@ -182,38 +143,31 @@ class MultigridPreconditioner:
         self._zero_shift = wp.zeros(1, dtype=wp.float64, device=device)
         self.levels = [Level(fine)]
         mesh, fixed = fine.mesh, fine.fixed_mask
-        A = _bsr(fine.node_count, fine.node_count, fine.row_offsets.numpy(), fine.columns.numpy(), solver.values, device)
         while len(self.levels) < max_levels:
             if np.diff(mesh.node_offsets).max() <= max_coarse_nodes:
                 break
             cmesh, cfixed, parents, weights = coarsen(mesh, fixed)
             if cmesh.node_count >= mesh.node_count:
                 break
+            # The coarse mesh's own node-to-node pattern holds P^T A P: a fine node interpolates
+            # only from corners of a coarse cell containing it, and two fine nodes of one fine hex
+            # lie in one coarse cell, so coupled coarse nodes share a coarse cell.
             cmodel = Model(cmesh, fine.material, device=device, fixed=cfixed)
             prev = self.levels[-1]
             prev.parents = wp.array(parents, dtype=wp.int32, device=device)
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
-            P = _prolongation_bsr(parents, weights, fixed, cfixed, cmesh.node_count, device)
-            product = bsr_mm(bsr_transposed(P), bsr_mm(A, P))
-            ro, cols, vals = _compact(product, cmesh.node_count)
-            A = _bsr(cmesh.node_count, cmesh.node_count, ro, cols, wp.array(vals, dtype=wp.mat33d, device=device), device)
-            prev_offsets = fine.row_offsets.numpy() if len(self.levels) == 1 else prev.row_offsets.numpy()
-            prev.block_rows = wp.array(np.repeat(np.arange(len(prev_offsets) - 1, dtype=np.int32), np.diff(prev_offsets)),
-                                       dtype=wp.int32, device=device)
-            lv = Level(cmodel, wp.array(ro, dtype=wp.int32, device=device), wp.array(cols, dtype=wp.int32, device=device),
-                       wp.array(vals, dtype=wp.mat33d, device=device))
-            diag = ro[:-1] + np.array([np.searchsorted(cols[ro[i]:ro[i + 1]], i) for i in range(cmesh.node_count)], dtype=np.int32)
+            offsets = prev.model.row_offsets.numpy()
+            prev.block_rows = wp.array(np.repeat(np.arange(len(offsets) - 1, dtype=np.int32), np.diff(offsets)), dtype=wp.int32, device=device)
             with wp.ScopedDevice(device):
-                lv.diag = wp.array(diag.astype(np.int32), dtype=wp.int32)
-                lv.inverse = wp.zeros(cmesh.node_count, dtype=wp.mat33d)
-                wp.launch(linalg.block_jacobi_inverse, dim=cmesh.node_count,
-                          inputs=[lv.values, lv.diag, cmodel.fixed, self._zero_shift], outputs=[lv.inverse])
+                lv = Level(cmodel, cmodel.row_offsets, cmodel.columns, wp.zeros(cmodel.block_count, dtype=wp.mat33d),
+                           wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index)
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
         for lv in self.levels:
             n = lv.model.node_count
             with wp.ScopedDevice(device):
                 lv.rhs, lv.r, lv.e, lv.tmp, lv.d = (wp.zeros(n, dtype=wp.vec3d) for _ in range(5))
+        self._galerkin(range(1, len(self.levels)))
         # The smoother needs lambda_max(D^-1 A) per level (~8 here: the mean-dilatation coupling).
         self.lambda_max = [self._lambda_max(k) for k in range(len(self.levels) - 1)]
         self._coarsest_inverse(self.levels[-1])
@@ -221,17 +175,18 @@ class MultigridPreconditioner:
     def refresh(self) -> None:
         """Recompute the Galerkin operators (and their block-Jacobi inverses) of the levels the
         V-cycle smooths on from the solver's current stiffness; device only, allocation free."""
-        for k in range(1, len(self.levels) - 1):
+        self._galerkin(range(1, len(self.levels) - 1))
+
+    def _galerkin(self, levels) -> None:
+        """values of each level k in `levels` (ascending) = P^T A_(k-1) P, then its block-Jacobi inverse."""
+        for k in levels:
             fine, lv = self.levels[k - 1], self.levels[k]
-            if k == 1:
-                columns, values = self.solver.model.columns, self.solver.values
-            else:
-                columns, values = fine.columns, fine.values
+            values = self.solver.values if k == 1 else fine.values
             dev = lv.model.device
             lv.values.zero_()
             wp.launch(linalg.galerkin_accumulate, dim=len(fine.block_rows),
-                      inputs=[fine.block_rows, columns, values, fine.model.fixed, fine.parents, fine.weights, lv.model.fixed,
-                              lv.row_offsets, lv.columns], outputs=[lv.values], device=dev)
+                      inputs=[fine.block_rows, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
+                              lv.model.fixed, lv.row_offsets, lv.columns], outputs=[lv.values], device=dev)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 

@@ -104,7 +104,7 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         photobleaching=plan.ran("photobleaching"), relaxation=plan.ran("relaxation"), coupling=sim.coupling,
         solver_options=SolverOptions(rtol=sim.rtol, preconditioner=sim.preconditioner), tau_reference=m.tau_reference,
         temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
-        skip_steady=plan.ran("skip_steady"),
+        skip_steady=plan.ran("skip_steady"), light_transport=sim.light_transport,
     )
     surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
     return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects,

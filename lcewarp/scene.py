@@ -56,6 +56,8 @@ class SimulationSection(_Section):
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6  # relative force residual of each equilibrium
     # Newton-system preconditioner: geometric multigrid V-cycle, or 3x3 block Jacobi (lcewarp/mechanics.py).
     preconditioner: Literal["multigrid", "jacobi"] = "multigrid"
+    # Light transport: ray march hex by hex (exact path lengths) or SPEC's upstream recursion (lcewarp/light.py).
+    light_transport: Literal["march", "recursion"] = "march"
     # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.
     temperature_schedule: list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None = None
 

@@ -98,6 +98,7 @@ class Simulation:
         thermal_actuation: bool = False,
         skip_steady: bool = True,
         check_jacobian: bool = True,
+        light_transport: str = "march",
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
@@ -115,8 +116,8 @@ class Simulation:
         self.check_jacobian = check_jacobian
         self._previous_dt = None  # dt of the last lit split step (for the step-error estimate)
         self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
-        self.light = LightTransport(model, lights, photobleaching=photobleaching,
-                                    inter_shadowing=inter_shadowing, self_shadowing=self_shadowing)
+        self.light = LightTransport(model, lights, photobleaching=photobleaching, inter_shadowing=inter_shadowing,
+                                    self_shadowing=self_shadowing, transport=light_transport)
         self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
         self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
         self.log = StepLog()

@@ -7,6 +7,7 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``rtol``: relative force residual of each equilibrium, 1e-4 ... 1e-8;
 - ``coupling``: split (first order) and predictor-corrector (second order);
 - ``preconditioner``: multigrid and block Jacobi (the same answer to rtol: this knob shows cost only);
+- ``light_transport``: SPEC's upstream recursion and the hex-by-hex ray march (exact path lengths);
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.
 
 The error of a run is measured against the most accurate run of its ladder (finest voxel,
@@ -32,7 +33,7 @@ import numpy as np
 
 from lcewarp.scene import Scene, load_scene
 
-KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "model")
+KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "light_transport", "model")
 
 
 @dataclass
@@ -57,6 +58,7 @@ def ladders(scene: Scene) -> dict[str, list]:
         "rtol": [1e-4, 1e-5, 1e-6, 1e-8],
         "coupling": ["split", "predictor-corrector"],
         "preconditioner": ["jacobi", "multigrid"],
+        "light_transport": ["recursion", "march"],
         "model": ["analytic", "discrete", "fem"],
     }
 
@@ -69,7 +71,7 @@ def _override(knob: str, value, scene: Scene) -> list[str]:
         return [f"simulation.dt={value}", f"output.frame_every={frame}"]
     if knob == "rtol":
         return [f"simulation.rtol={value}"]
-    if knob in ("coupling", "model", "preconditioner"):
+    if knob in ("coupling", "model", "preconditioner", "light_transport"):
         return [f'simulation.{knob}="{value}"']
     raise ValueError(f"unknown knob {knob!r}; use one of {KNOBS}")
 
@@ -201,7 +203,7 @@ def _pareto_plot(plan, path: Path, title: str) -> None:
         return
     fig = Figure(figsize=(7, 5), dpi=120)
     ax = fig.add_subplot()
-    markers = dict(zip(list(KNOBS) + ["combined"], "osD^vPX"))
+    markers = dict(zip(list(KNOBS) + ["combined"], "osD^vPX*"))
     for knob in dict.fromkeys(r.knob for r in runs):
         rs = [r for r in runs if r.knob == knob]
         ax.loglog([r.wall_time for r in rs], [r.error["tip_max_um"] for r in rs], marker=markers.get(knob, "o"), ls="-", label=knob)

@@ -23,9 +23,10 @@ def post(device, size=30.0, height=30.0, voxel=3.0, centers=((0.0, 0.0),), **kw)
     return Model(mesh, device=device)
 
 
-def depth_for(model, direction, state=None, shadowing=True, photobleaching=True):
+def depth_for(model, direction, state=None, shadowing=True, photobleaching=True, transport="march"):
     state = state or State(model)
-    lt = LightTransport(model, [DirectionalLight(direction, 1.0)], shadowing=shadowing, photobleaching=photobleaching)
+    lt = LightTransport(model, [DirectionalLight(direction, 1.0)], shadowing=shadowing, photobleaching=photobleaching,
+                        transport=transport)
     lt.optical_depths(state, [0])
     return lt.optical_depth[0].numpy()
 
@@ -266,10 +267,67 @@ def test_predictor_corrector_is_second_order_and_split_first_order(device):
 
 
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
-def test_light_cpu_and_cuda_agree(rng):
+@pytest.mark.parametrize("transport", ["march", "recursion"])
+def test_light_cpu_and_cuda_agree(rng, transport):
     trans = rng.uniform(0.1, 1.0, 11 * 11 * 11)
     out = []
     for device in ("cpu", "cuda:0"):
         model = post(device, height=30.0, centers=((0.0, 0.0),))
-        out.append(depth_for(model, (-1.0, 0.2, -0.4), State(model, trans_fraction=trans)))
+        out.append(depth_for(model, (-1.0, 0.2, -0.4), State(model, trans_fraction=trans), transport=transport))
     assert np.abs(out[0] - out[1]).max() < 1e-5
+
+
+# ---- SPEC's upstream recursion (the alternative transport; the march is the default) ----------
+
+@pytest.mark.parametrize("direction", [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, -1.0)])
+def test_upstream_recursion_is_exact_for_light_along_the_voxel_lattice(device, direction):
+    """Lateral, axial and 45-degree light cross each hex from node to node (interpolation weights
+    0 or 1), so the recursion is Beer-Lambert exactly, like the march."""
+    model = post(device, height=60.0)
+    march = np.exp(-depth_for(model, direction))
+    recursion = np.exp(-depth_for(model, direction, transport="recursion"))
+    assert np.abs(recursion - march).max() < 1e-6
+
+
+def test_upstream_recursion_solves_its_discrete_system_exactly(device):
+    """A wide slab lit at 18.4 deg (rise 1/3 per voxel along x): each node's ray leaves its hex
+    through the upstream x face one third of the way up, so far from the lit x face the
+    recursion has the closed form T_k = r^k at depth k voxels, r = (e/3) / (1 - 2e/3),
+    e = exp(-h sqrt(10/9) / l_B): the solver must reproduce it. The exact transmission per voxel
+    of depth is exp(-h sqrt(10) / l_B) = 0.150 against r = 0.274 at h = 3 um: the interpolation
+    blur the march avoids."""
+    h = 3.0
+    model = post(device, size=90.0, height=9.0, voxel=h)
+    T = np.exp(-depth_for(model, (1.0, 0.0, -1.0 / 3.0), photobleaching=False, transport="recursion"))
+    X = model.mesh.rest_positions
+    e = math.exp(-h * math.sqrt(10.0 / 9.0) / L_B)
+    r = (e / 3.0) / (1.0 - 2.0 * e / 3.0)
+    k = np.round((9.0 - X[:, 2]) / h).astype(int)
+    far = X[:, 0] > X[:, 0].min() + 20 * h  # the lit x face's influence decays as (2e/3)^20 ~ 1e-6
+    assert np.abs(T[far] - r ** k[far]).max() < 1e-5
+    march = np.exp(-depth_for(model, (1.0, 0.0, -1.0 / 3.0), photobleaching=False))
+    assert np.abs(march[far] - np.exp(-k[far] * h * math.sqrt(10.0) / L_B)).max() < 1e-5
+
+
+def test_upstream_recursion_converges_to_the_exact_march_under_refinement():
+    """Oblique light on a fresh post: the recursion's error against the exact march shrinks once
+    the voxel is below l_B sin(angle to the lit face) (~1.5 um here); at 3 um it is large."""
+    direction = (1.0, 0.2731, -0.3127)
+    rms = {}
+    for voxel in (3.0, 1.5, 0.75):
+        model = post("cpu", size=12.0, height=24.0, voxel=voxel)
+        march = np.exp(-depth_for(model, direction, photobleaching=False))
+        recursion = np.exp(-depth_for(model, direction, photobleaching=False, transport="recursion"))
+        rms[voxel] = float(np.sqrt(np.mean((recursion - march) ** 2)))
+    assert rms[0.75] < 0.8 * rms[1.5] and rms[1.5] <= rms[3.0]
+    assert rms[3.0] > 0.02  # the blur is real at the study's resolution
+
+
+def test_upstream_recursion_shadows_like_the_march(device):
+    model = post(device, height=9.0, centers=((0.0, 0.0), (60.0, 0.0), (0.0, 60.0)))
+    X, s = model.mesh.rest_positions, model.mesh.structure_of_node
+    d = depth_for(model, (1.0, 0.0, 0.0), transport="recursion")
+    lit = [np.exp(-d[(s == k) & np.isclose(X[:, 0], X[s == k, 0].min())]).mean() for k in range(3)]
+    assert lit[0] == pytest.approx(1.0) and lit[2] == pytest.approx(1.0)
+    assert lit[1] < 0.01 * lit[0]
+    assert np.abs(d - depth_for(model, (1.0, 0.0, 0.0))).max() < 1e-5

@@ -277,10 +277,15 @@ def test_locking_free_default_is_well_above_the_locked_peers(device):
 
 @pytest.mark.slow
 def test_locking_free_peer_problem_converges_under_refinement(device):
-    """n = 10, 20, 40: the n = 10 tip is within 2% of the extrapolated value (GPU-sized)."""
+    """The peers' 30x30x150 um post under its n = 10 body force, refined to n = 10, 20, 40 voxels
+    across (3, 1.5, 0.75 um): the n = 10 tip is within 2% of the extrapolated value (GPU-sized:
+    320k hexes at n = 40)."""
     tips = []
     for n in (10, 20, 40):
-        model = _peer_model(device, n, locking_free=True)
+        voxel = 30.0 / n
+        material = Material(Im=math.inf, volumetric="quadratic", alpha_ratio=0.0)
+        post = post_model(device, 30.0, 150.0, voxel, material=material)
+        model = Model(post.mesh, material, device=device, external_force=body_force_load(post.mesh, voxel, [3.4e7 * 1e-12, 0, 0]))
         state, _, _ = solve(model)
         tips.append(tip_displacement(model, state)[0])
     order = math.log2((tips[1] - tips[0]) / (tips[2] - tips[1]))
@@ -353,9 +358,18 @@ def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(dev
     assert its_mg < 0.25 * its
 
 
+def _dense_bsr(row_offsets, columns, values, n):
+    A = np.zeros((3 * n, 3 * n))
+    rows = np.repeat(np.arange(n), np.diff(row_offsets))
+    for b, (i, j) in enumerate(zip(rows, columns)):
+        A[3 * i:3 * i + 3, 3 * j:3 * j + 3] = values[b]
+    return A
+
+
 def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(device):
-    """After the stiffness changes, refresh() must give the same coarse operators as building the
-    hierarchy afresh from it (warp.sparse products), so the V-cycle follows the Newton iterates."""
+    """After the stiffness changes, refresh() must give the coarse operator P^T A P of the new
+    stiffness (checked against a dense product, with P the masked trilinear prolongation), so the
+    V-cycle follows the Newton iterates; the coarse mesh's pattern must hold the whole product."""
     from lcewarp.multigrid import MultigridPreconditioner
 
     model = post_model(device, 12.0, 96.0, 3.0)
@@ -364,17 +378,30 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     state = State(model)
     solver.assemble_hessian(state.positions, state.trans_fraction)
     mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
+    coarse = mg.levels[1]
+    before = coarse.values.numpy().copy()
     bent, _, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
     solver.assemble_hessian(bent.positions, bent.trans_fraction)
-    before = [lv.values.numpy().copy() for lv in mg.levels[1:-1]]
     mg.refresh()
-    fresh = MultigridPreconditioner(solver, max_coarse_nodes=20)
-    for k, lv in enumerate(mg.levels[1:-1], start=1):
-        expected = fresh.levels[k].values.numpy()
-        scale = np.abs(expected).max()
-        assert np.abs(lv.values.numpy() - expected).max() < 1e-12 * scale
-        assert np.abs(before[k - 1] - expected).max() > 1e-3 * scale  # the stiffness did change
-        np.testing.assert_allclose(lv.inverse.numpy(), fresh.levels[k].inverse.numpy(), rtol=1e-9, atol=1e-12 / scale)
+    N, Nc = model.node_count, coarse.model.node_count
+    A = _dense_bsr(model.row_offsets.numpy(), model.columns.numpy(), solver.values.numpy(), N)
+    parents, weights = mg.levels[0].parents.numpy(), mg.levels[0].weights.numpy()
+    free_f, free_c = (~model.fixed_mask).reshape(-1), (~coarse.model.fixed_mask).reshape(-1)
+    P = np.zeros((3 * N, 3 * Nc))
+    for i in range(N):
+        for k in range(8):
+            for a in range(3):
+                P[3 * i + a, 3 * parents[i, k] + a] += weights[i, k]
+    P *= free_f[:, None] * free_c[None, :]
+    expected = P.T @ A @ P
+    got = _dense_bsr(coarse.row_offsets.numpy(), coarse.columns.numpy(), coarse.values.numpy(), Nc)
+    scale = np.abs(expected).max()
+    assert np.abs(got - expected).max() < 1e-12 * scale
+    assert np.abs(before - coarse.values.numpy()).max() > 1e-3 * scale  # the stiffness did change
+    # The block-Jacobi inverse follows too.
+    i = int(np.nonzero(free_c.reshape(-1, 3).all(axis=1))[0][0])
+    block = coarse.values.numpy()[coarse.diag.numpy()[i]]
+    np.testing.assert_allclose(coarse.inverse.numpy()[i], np.linalg.inv(block), rtol=1e-9, atol=1e-12 / scale)
 
 
 def test_multigrid_newton_solves_of_an_activated_post_stay_definite_and_cut_iterations(device):
