@@ -121,6 +121,24 @@ def enters_element(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.i
     return 1
 
 
+@wp.func
+def first_element(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    node_element_offsets: wp.array(dtype=wp.int32),
+    node_elements: wp.array(dtype=wp.int32),
+    node_element_corner: wp.array(dtype=wp.int32),
+    i: int,
+    direction: wp.vec3,
+) -> int:
+    """The hex of node i that a ray from the node along `direction` goes into, or -1 (it starts in air)."""
+    for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
+        e = node_elements[k]
+        if enters_element(points, hexes, e, node_element_corner[k], direction) == 1:
+            return e
+    return -1
+
+
 @wp.kernel(enable_backward=False)
 def march_optical_depth(
     points: wp.array(dtype=wp.vec3),
@@ -155,12 +173,7 @@ def march_optical_depth(
     i = wp.tid()
     w = toward_light
     p = points[i]
-    element = int(-1)
-    for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
-        if element < 0:
-            e = node_elements[k]
-            if enters_element(points, hexes, e, node_element_corner[k], w) == 1:
-                element = e
+    element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     depth = wp.float64(0.0)
     steps = int(0)
     while steps < MAX_MARCH_STEPS and depth < max_optical_depth:
@@ -248,12 +261,7 @@ def upstream_system(
         upstream[i, k] = -1
         coefficient[i, k] = wp.float64(0.0)
     source[i] = wp.float64(0.0)
-    element = int(-1)
-    for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
-        if element < 0:
-            e = node_elements[k]
-            if enters_element(points, hexes, e, node_element_corner[k], w) == 1:
-                element = e
+    element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     if element >= 0:
         hit = element_exit(points, hexes, element, p, w)
         t = hit[0]

@@ -39,6 +39,8 @@ BAD = [
     ({"simulation": {"model": "magic"}}, "simulation.model"),
     ({"simulation": {"dt": 10.0, "duration": 5.0}}, "must not exceed duration"),
     ({"simulation": {"voxel": 50.0}}, "larger than the post size"),
+    ({"simulation": {"preconditioner": "amg"}}, "simulation.preconditioner"),
+    ({"simulation": {"light_transport": "monte-carlo"}}, "simulation.light_transport"),
     ({"material": {"mu": 0.0}}, "material.mu"),
     ({"material": {"Im": 2.0}}, "material.Im"),
     ({"material": {"tau": "forever"}}, "material.tau"),
