@@ -339,6 +339,8 @@ def disk_state(h5_path: str | Path, scene_text: str) -> str:
     the last frame's: the writer died between the two; the run starts again)."""
     import h5py
 
+    from lcewarp.record.hdf5 import checkpoint_slot
+
     h5_path = Path(h5_path)
     if not h5_path.exists():
         return "absent"
@@ -353,7 +355,7 @@ def disk_state(h5_path: str | Path, scene_text: str) -> str:
             frames = int(f["time"].shape[0])
             if frames and int(f["status/complete"][0]) == 1:
                 return "complete"
-            if frames and float(f["checkpoint/time"][0]) == float(f["time"][frames - 1]):
+            if frames and checkpoint_slot(f)[1] == float(f["time"][frames - 1]):
                 return "partial"
             return "unusable"
     except (OSError, KeyError, ValueError):

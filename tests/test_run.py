@@ -84,8 +84,9 @@ def test_resume_refuses_a_different_scene(tmp_path):
 
 
 def test_resume_drops_a_frame_written_after_the_last_checkpoint(tmp_path, monkeypatch):
-    """A crash between extending `time` and writing the checkpoint: the frame past the checkpoint
-    is dropped and recomputed, never resumed from the wrong state."""
+    """A crash between extending `time` and writing the checkpoint, or inside the checkpoint: the
+    frame past the newest complete checkpoint slot is dropped and recomputed, never resumed from
+    a wrong state."""
     reference = lcewarp.run(tiny_scene(), write_files=False)
     calls = {"n": 0}
     original = Simulation.step
@@ -106,6 +107,11 @@ def test_resume_drops_a_frame_written_after_the_last_checkpoint(tmp_path, monkey
             d = f[name]
             d.resize(d.shape[0] + 1, axis=0)
             d[-1] = 99.0
+        # ... and the writer died inside that checkpoint: state written into the slot it was
+        # filling (the older one), the slot's time not yet.
+        slot = int(np.argmin(f["checkpoint/time"][...]))
+        f["checkpoint/positions"][slot] = np.nan
+        f["checkpoint/trans_fraction"][slot] = 0.123
     lcewarp.run(tiny_scene(), out_dir=tmp_path, resume=True)
     resumed = read_result(path)
     assert np.array_equal(resumed["time"], reference.time)

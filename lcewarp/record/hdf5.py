@@ -2,8 +2,9 @@
 
 Every frame is flushed, so a crash loses at most the frame in flight and a reader can open the
 file while the run writes it. ``time`` is extended last in each frame: a frame counts as written
-once its time is there. A small ``checkpoint`` group holds the full state of the last frame
-(positions, trans fraction) so an interrupted run can resume exactly.
+once its time is there. A small ``checkpoint`` group holds the full state of the last frames
+(positions, trans fraction) in two slots written alternately, each slot's time last, so that
+whenever a writer dies one slot is complete and an interrupted run resumes exactly.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: two checkpoint slots
+CHECKPOINT_SLOTS = 2
 LOG_BYTES = 1 << 16
 FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
 
@@ -139,9 +141,9 @@ class ResultWriter:
                 compression="gzip" if shape else None, compression_opts=1 if shape else None, shuffle=bool(shape),
             )
         c = f.create_group("checkpoint")
-        c.create_dataset("positions", shape=(N, 3), dtype=np.float64)
-        c.create_dataset("trans_fraction", shape=(N,), dtype=np.float64)
-        c.create_dataset("time", data=np.full(1, -np.inf))  # -inf: no checkpoint written yet
+        c.create_dataset("positions", shape=(CHECKPOINT_SLOTS, N, 3), dtype=np.float64)
+        c.create_dataset("trans_fraction", shape=(CHECKPOINT_SLOTS, N), dtype=np.float64)
+        c.create_dataset("time", data=np.full(CHECKPOINT_SLOTS, -np.inf))  # -inf: slot not written yet
         s = f.create_group("status")
         s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
         s.create_dataset("wall_time", data=np.zeros(1, dtype=np.float64))
@@ -173,11 +175,15 @@ class ResultWriter:
         t.resize(k + 1, axis=0)
         t[k] = frame.time
         f.flush()
-        # The checkpoint goes last: a crash between the two leaves it one frame behind `time`,
-        # and resuming drops that frame and recomputes it (never resumes from a wrong state).
-        f["checkpoint/positions"][...] = frame.positions
-        f["checkpoint/trans_fraction"][...] = frame.trans_fraction
-        f["checkpoint/time"][0] = frame.time
+        # The checkpoint goes last, into the older of its two slots, that slot's time after its
+        # state: a writer killed anywhere leaves the newer slot whole (its time marks it), one
+        # frame behind `time` at worst; resuming then drops that frame and recomputes it.
+        slot = int(np.argmin(f["checkpoint/time"][...]))
+        where = slot if f["checkpoint/positions"].ndim == 3 else Ellipsis  # format 1 files: one slot
+        f["checkpoint/positions"][where] = frame.positions
+        f["checkpoint/trans_fraction"][where] = frame.trans_fraction
+        f.flush()
+        f["checkpoint/time"][slot] = frame.time
         f.flush()
         self.frames = k + 1
 
@@ -198,17 +204,25 @@ def read_checkpoint(path: str | Path):
     the state of its checkpoint and the number of frames up to it."""
     with h5py.File(path, "r", libver="latest", swmr=True) as f:
         times = f["time"][...]
-        checkpoint_time = float(f["checkpoint/time"][0])
+        slot, checkpoint_time = checkpoint_slot(f)
         frames = int(np.count_nonzero(times <= checkpoint_time + 1e-12 * max(1.0, abs(checkpoint_time)))) if len(times) else 0
-        if frames == 0:
+        if frames == 0 or slot < 0:
             raise ValueError(f"{path}: no frame was written; nothing to resume from")
+        single = f["checkpoint/positions"].ndim == 2  # format 1: one slot
         return (
             float(times[frames - 1]),
-            f["checkpoint/positions"][...],
-            f["checkpoint/trans_fraction"][...],
+            f["checkpoint/positions"][...] if single else f["checkpoint/positions"][slot],
+            f["checkpoint/trans_fraction"][...] if single else f["checkpoint/trans_fraction"][slot],
             frames,
             str(f.attrs["scene"]),
         )
+
+
+def checkpoint_slot(f: h5py.File) -> tuple[int, float]:
+    """(slot, time s) of the newest complete checkpoint of an open result, (-1, -inf) if none."""
+    times = f["checkpoint/time"][...]
+    slot = int(np.argmax(times))
+    return (slot, float(times[slot])) if np.isfinite(times[slot]) else (-1, -np.inf)
 
 
 def read_result(path: str | Path) -> dict:
