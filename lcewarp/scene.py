@@ -104,50 +104,6 @@ class DirectorAngles(_Section):
     phi: Finite = 0.0  # deg, azimuth from +x
 
 
-class PostSection(_Section):
-    type: Literal["post"] = "post"
-    name: str | None = None
-    shape: Literal["square", "circle", "polygon"] = "square"
-    size: Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)] = 30.0  # um, edge or diameter
-    height: Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)] = 150.0  # um
-    center: tuple[Finite, Finite] = (0.0, 0.0)  # um
-    director: Union[DirectorAngles, tuple[Finite, Finite, Finite]] = DirectorAngles()
-    sides: Annotated[int, Field(ge=0, le=64)] = 0
-    voxel: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = None  # um; default simulation.voxel
-
-    @model_validator(mode="after")
-    def _check(self):
-        if self.shape == "polygon" and self.sides < 3:
-            raise ValueError("shape = 'polygon' needs sides >= 3")
-        if self.shape != "polygon" and self.sides:
-            raise ValueError(f"sides is only for shape = 'polygon' (got shape = {self.shape!r})")
-        if isinstance(self.director, tuple) and not np.linalg.norm(self.director) > 0:
-            raise ValueError("director vector must have non-zero length")
-        return self
-
-    def director_vector(self) -> np.ndarray:
-        from lcewarp.geometry.posts import director_from_angles
-
-        if isinstance(self.director, tuple):
-            d = np.asarray(self.director, dtype=np.float64)
-            return d / np.linalg.norm(d)
-        return director_from_angles(self.director.theta, self.director.phi)
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Whether base-plane points (um) lie inside the post's cross-section."""
-        from lcewarp.geometry.posts import _inside
-
-        return _inside(self.shape, self.size, self.sides, x - self.center[0], y - self.center[1])
-
-
-# -- arrays, jointed shapes, mesh files (one scene entry, one or more structures) ------------
-
-Length = Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)]  # um
-Voxel = Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]  # um
-Count = Annotated[int, Field(ge=1, le=100_000)]
-Site = Union[Annotated[int, Field(ge=0)], tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]]
-
-
 def _director_vector(director) -> np.ndarray:
     from lcewarp.geometry.posts import director_from_angles
 
@@ -157,8 +113,13 @@ def _director_vector(director) -> np.ndarray:
     return director_from_angles(director.theta, director.phi)
 
 
+Length = Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)]  # um
+Voxel = Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]  # um
+
+
 class PostTemplate(_Section):
-    """The post every site of an array gets (keys and units as in ``type = "post"``)."""
+    """A post's cross-section, height and director: the post every site of an array gets (keys
+    and units as in ``type = "post"``), and the part of a ``type = "post"`` entry they share."""
 
     shape: Literal["square", "circle", "polygon"] = "square"
     size: Length = 30.0  # um, edge or diameter
@@ -175,6 +136,28 @@ class PostTemplate(_Section):
         if isinstance(self.director, tuple) and not np.linalg.norm(self.director) > 0:
             raise ValueError("director vector must have non-zero length")
         return self
+
+    def director_vector(self) -> np.ndarray:
+        return _director_vector(self.director)
+
+
+class PostSection(PostTemplate):
+    type: Literal["post"] = "post"
+    name: str | None = None
+    center: tuple[Finite, Finite] = (0.0, 0.0)  # um
+    voxel: Voxel | None = None  # um; default simulation.voxel
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether base-plane points (um) lie inside the post's cross-section."""
+        from lcewarp.geometry.posts import _inside
+
+        return _inside(self.shape, self.size, self.sides, x - self.center[0], y - self.center[1])
+
+
+# -- arrays, jointed shapes, mesh files (one scene entry, one or more structures) ------------
+
+Count = Annotated[int, Field(ge=1, le=100_000)]
+Site = Union[Annotated[int, Field(ge=0)], tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]]
 
 
 class PostOverride(_Section):
