@@ -297,9 +297,9 @@ def upstream_system(
         # round-off: no light is shaded there, and linking to it would close a loop of weight 1.
         grazing = same and (q.t <= 10.0 * offset or t0 == i or t1 == i or t2 == i)
         if not grazing and ((same and self_shadowing != 0) or ((not same) and inter_shadowing != 0)):
-            upstream[i, 0] = triangles[3 * q.face + 0]
-            upstream[i, 1] = triangles[3 * q.face + 1]
-            upstream[i, 2] = triangles[3 * q.face + 2]
+            upstream[i, 0] = t0
+            upstream[i, 1] = t1
+            upstream[i, 2] = t2
             coefficient[i, 0] = wp.float64(q.u)
             coefficient[i, 1] = wp.float64(q.v)
             coefficient[i, 2] = wp.float64(1.0 - q.u - q.v)

@@ -138,7 +138,7 @@ class LightTransport:
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
-        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0}
+        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "recursion": 0}
 
     def invalidate(self) -> None:
         """The shape or the chemistry changed: optical depths must be recomputed when next needed."""
@@ -205,7 +205,7 @@ class LightTransport:
             outputs=[self.upstream, self.coefficient, self.source],
             device=m.device,
         )
-        self.kernel_launches["recursion"] = self.kernel_launches.get("recursion", 0) + 1
+        self.kernel_launches["recursion"] += 1
         old, new = self.transmission[k], self._sweep_buffer
         sweeps = 0
         while True:

@@ -164,8 +164,8 @@ class EquilibriumSolver:
         valid = int(self.invalid.numpy()[0]) == 0 and math.isfinite(energy)
         return energy, valid
 
-    def assemble_hessian(self, positions, trans_fraction) -> None:
-        """Stiffness blocks at ``positions`` into ``self.values`` and their block-Jacobi inverse."""
+    def _assemble_values(self, positions, trans_fraction) -> None:
+        """Stiffness blocks at ``positions`` into ``self.values`` (nothing else)."""
         m = self.model
         self.values.zero_()
         wp.launch(
@@ -175,6 +175,11 @@ class EquilibriumSolver:
             outputs=[self.values],
             device=m.device,
         )
+
+    def assemble_hessian(self, positions, trans_fraction) -> None:
+        """Stiffness blocks at ``positions`` into ``self.values``, the multigrid's coarse operators
+        (if built) and the block-Jacobi inverse."""
+        self._assemble_values(positions, trans_fraction)
         if self._multigrid is not None:
             self._multigrid.refresh()
         self._update_preconditioner()
@@ -243,12 +248,8 @@ class EquilibriumSolver:
 
             m = self.model
             current, shift = wp.clone(self.values), wp.clone(self.shift)
-            dark = wp.full(m.node_count, 1.0, dtype=wp.float64, device=m.device)
-            self.values.zero_()
             self.shift.zero_()
-            wp.launch(hex8.element_hessian, dim=m.element_count * 8,
-                      inputs=[m.rest_positions, m.rest_positions, m.hexes, m.director, dark, self.material_params, m.element_blocks],
-                      outputs=[self.values], device=m.device)
+            self._assemble_values(m.rest_positions, wp.full(m.node_count, 1.0, dtype=wp.float64, device=m.device))
             self._update_preconditioner()
             try:
                 self._multigrid = MultigridPreconditioner(self)
