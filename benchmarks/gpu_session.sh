@@ -4,6 +4,7 @@
 #   bash benchmarks/gpu_session.sh mechanics OUT    # bench_mechanics 1/16/100 (+400 multigrid), peers' problem n = 10/20/40
 #   bash benchmarks/gpu_session.sh peers OUT PEERS  # refinement test on CUDA, torch-fem and warp.fem on CUDA (PEERS: ../shared/peers)
 #   bash benchmarks/gpu_session.sh arrays OUT       # bench_arrays 1/16/100/400, bench_light 1/16/400
+#   bash benchmarks/gpu_session.sh profile OUT      # bench_mechanics 1/16/100/400, V-cycle profile 1/100, bench_arrays, bench_light
 #   bash benchmarks/gpu_session.sh showcase OUT     # 400-post showcase (6 um, 120 s lit + 120 s dark), 16-post string study
 # Each writes its tables to OUT/<stage>.txt.
 set -u
@@ -23,6 +24,11 @@ peers)
   T=240 run python3 -m pytest -q -p no:cacheprovider -m slow tests/test_mechanics.py -k "refinement and cuda"
   PYTHONPATH="$peers/gpu-stubs:$PYTHONPATH" T=120 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
   T=200 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  ;;
+profile)
+  T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100
+  T=120 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid
+  T=90 run python3 benchmarks/profile_multigrid.py --device cuda --posts 1 100
   ;;
 arrays)
   T=420 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2
@@ -52,3 +58,6 @@ PY
     --knobs voxel,dt,coupling,preconditioner --out "$out/study16"
   ;;
 esac
+# The kernel cache, so that the next fresh machine can skip compiling (carry it back in .device/kcache).
+cache=$(python3 -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null | tail -1)
+[ -d "$cache" ] && tar -C "$cache" -czf "$out/kcache.tar.gz" . && ls -l "$out/kcache.tar.gz"

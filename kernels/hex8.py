@@ -18,6 +18,8 @@ Arrays: ``rest``/``pos`` (N,) vec3d um, ``hexes`` (E, 8) int32, ``director`` (E,
 ``trans`` (N,) trans fraction n_t (the cis fraction n_c = 1 - n_t drives the coupling), ``fixed`` (N,) vec3d with 1 on constrained components.
 """
 
+from typing import Any
+
 import warp as wp
 
 from .common import (
@@ -169,13 +171,14 @@ def element_hessian(
     trans: wp.array(dtype=wp.float64),
     mat: MaterialParams,
     element_blocks: wp.array2d(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat33d),
+    values: wp.array(dtype=Any),
 ):
-    """Add the stiffness blocks d^2 Pi_e / dx_a dx_b (uN/um) of row a of element e to the BSR values.
+    """Add the stiffness blocks d^2 Pi_e / dx_a dx_b (uN/um) of row a of element e to the block
+    values (mat33d, or mat33f for float32 storage: computed in float64, rounded once per element).
 
     One thread per (element, local row a); it computes blocks b >= a and also writes their
     transposes, so each element's 8x8 block matrix is written exactly once and stays symmetric.
-    element_blocks[e, 8 a + b] is the BSR block index of (node a, node b) of element e.
+    element_blocks[e, 8 a + b] is the block index of (node a, node b) of element e.
     """
     tid = wp.tid()
     e = tid // 8
@@ -258,9 +261,10 @@ def element_hessian(
                     blk[i, j] = acc[3 * b + i, j]
             if mat.mean_dilatation != 0:
                 blk += (U2 / V0) * wp.outer(Gv[a], Gv[b])
-            wp.atomic_add(values, element_blocks[e, 8 * a + b], blk)
+            stored = type(values[0])(blk)
+            wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
             if b > a:
-                wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(blk))
+                wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
 
 
 @wp.kernel(enable_backward=False)

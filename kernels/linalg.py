@@ -1,4 +1,5 @@
-"""Block-sparse linear algebra for the Newton steps: 3x3-block CSR (BSR) matrix, masks for
+"""Block-sparse linear algebra for the Newton steps: 3x3-block matrix stored slot-major (block s
+of row i at s * N + i, lcewarp/topology.py block_sparsity), masks for
 constrained degrees of freedom, the block-Jacobi preconditioner and the device-side updates of
 a preconditioned conjugate-gradient (PCG) solve whose scalars never leave the device (so the loop
 can run under ``wp.capture_while`` in a CUDA graph).
@@ -6,6 +7,8 @@ can run under ``wp.capture_while`` in a CUDA graph).
 ``fixed`` (N,) vec3d holds 1 on constrained components and 0 on free ones; all vectors of the
 solve live in the free subspace (constrained components are zero).
 """
+
+from typing import Any
 
 import warp as wp
 
@@ -25,25 +28,28 @@ def project_free(v: wp.array(dtype=wp.vec3d), fixed: wp.array(dtype=wp.vec3d)):
 
 @wp.kernel(enable_backward=False)
 def bsr_mv_free(
-    row_offsets: wp.array(dtype=wp.int32),
+    row_length: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat33d),
+    values: wp.array(dtype=Any),
     x: wp.array(dtype=wp.vec3d),
     fixed: wp.array(dtype=wp.vec3d),
     shift: wp.array(dtype=wp.float64),
     y: wp.array(dtype=wp.vec3d),
 ):
-    """y = P (A + shift[0] I) x, P the projection on free components (one thread per block row)."""
+    """y = P (A + shift[0] I) x, P the projection on free components (one thread per block row);
+    values mat33d or mat33f (float32 storage), the products summed in float64."""
     i = wp.tid()
+    n = row_length.shape[0]
     s = shift[0] * x[i]
-    for k in range(row_offsets[i], row_offsets[i + 1]):
-        s += values[k] @ x[columns[k]]
+    for slot in range(row_length[i]):
+        k = slot * n + i
+        s += wp.mat33d(values[k]) @ x[columns[k]]
     y[i] = free_part(s, fixed[i])
 
 
 @wp.kernel(enable_backward=False)
 def block_jacobi_inverse(
-    values: wp.array(dtype=wp.mat33d),
+    values: wp.array(dtype=Any),
     diag_index: wp.array(dtype=wp.int32),
     fixed: wp.array(dtype=wp.vec3d),
     shift: wp.array(dtype=wp.float64),
@@ -55,7 +61,7 @@ def block_jacobi_inverse(
     activation) fall back to 1/|D_ii| so the preconditioner stays SPD and PCG stays valid.
     """
     i = wp.tid()
-    D = values[diag_index[i]] + shift[0] * wp.identity(n=3, dtype=wp.float64)
+    D = wp.mat33d(values[diag_index[i]]) + shift[0] * wp.identity(n=3, dtype=wp.float64)
     m = fixed[i]
     Pm = wp.mat33d(ONE - m[0], ZERO, ZERO, ZERO, ONE - m[1], ZERO, ZERO, ZERO, ONE - m[2])
     Mm = wp.mat33d(m[0], ZERO, ZERO, ZERO, m[1], ZERO, ZERO, ZERO, m[2])
@@ -321,31 +327,35 @@ def chebyshev_step(
 
 @wp.kernel(enable_backward=False)
 def galerkin_accumulate(
-    block_rows: wp.array(dtype=wp.int32),
+    row_length: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat33d),
+    values: wp.array(dtype=Any),
     fixed: wp.array(dtype=wp.vec3d),
     parents: wp.array2d(dtype=wp.int32),
     weights: wp.array2d(dtype=wp.float64),
     coarse_fixed: wp.array(dtype=wp.vec3d),
-    coarse_row_offsets: wp.array(dtype=wp.int32),
+    coarse_row_length: wp.array(dtype=wp.int32),
     coarse_columns: wp.array(dtype=wp.int32),
-    coarse_values: wp.array(dtype=wp.mat33d),
+    coarse_values: wp.array(dtype=Any),
 ):
-    """coarse_values += P^T A P, one thread per block (i, j) of A (coarse_values zeroed before).
+    """coarse_values += P^T A P, one thread per stored block (i, j) of A (coarse_values zeroed before).
 
     P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
     multigrid's prolongation. The coarse pattern (the coarse voxel mesh's node adjacency) holds
     every (I, J) met here; each contribution finds its block by binary search of the coarse row's
-    sorted columns.
+    ascending columns.
     """
     b = wp.tid()
-    i = block_rows[b]
+    n = row_length.shape[0]
+    i = b % n
+    if b // n >= row_length[i]:
+        return  # a padding slot
+    nc = coarse_row_length.shape[0]
     j = columns[b]
     one = wp.vec3d(ONE, ONE, ONE)
     free_i = one - fixed[i]
     free_j = one - fixed[j]
-    A = values[b]
+    A = wp.mat33d(values[b])
     for k in range(8):
         I = parents[i, k]
         wi = weights[i, k]
@@ -356,12 +366,12 @@ def galerkin_accumulate(
                 wj = weights[j, l]
                 if J >= 0 and wj != ZERO:
                     right = wj * wp.cw_mul(free_j, one - coarse_fixed[J])
-                    # Binary search of J in the sorted columns of coarse row I.
-                    lo = coarse_row_offsets[I]
-                    hi = coarse_row_offsets[I + 1] - 1
+                    # Binary search of J over the slots of coarse row I.
+                    lo = int(0)
+                    hi = coarse_row_length[I] - 1
                     while lo < hi:
                         mid = (lo + hi) // 2
-                        if coarse_columns[mid] < J:
+                        if coarse_columns[mid * nc + I] < J:
                             lo = mid + 1
                         else:
                             hi = mid
@@ -370,5 +380,5 @@ def galerkin_accumulate(
                         left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
                         left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
                     )
-                    if coarse_columns[lo] == J:
-                        wp.atomic_add(coarse_values, lo, block)
+                    if coarse_columns[lo * nc + I] == J:
+                        wp.atomic_add(coarse_values, lo * nc + I, type(coarse_values[0])(block))

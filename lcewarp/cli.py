@@ -29,7 +29,7 @@ def _run(args) -> int:
     sim = scene.simulation
     if sim.model == "fem":
         print(f"  methods: light transport {sim.light_transport}, coupling {sim.coupling}, "
-              f"{sim.preconditioner} preconditioner, rtol {sim.rtol:g}")
+              f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}")
     log = result.log
     if log is not None and log.subdivisions:
         print(f"  {len(log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")

@@ -6,7 +6,7 @@ time step solves for the minimum of the total potential with the constrained com
 The method is a truncated Newton-Krylov minimizer:
 
 - gradient and stiffness from the element kernels (``kernels/hex8.py``), stiffness assembled into
-  3x3 BSR blocks on a fixed pattern;
+  3x3 blocks on a fixed pattern (stored slot-major, lcewarp/topology.py);
 - the Newton system solved by block-Jacobi PCG (``kernels/linalg.py``) with an inexact-Newton
   forcing term; a direction of non-positive curvature (the Hessian can be indefinite under strong
   activation) stops PCG and the iterate so far, or the preconditioned gradient, is used;
@@ -47,7 +47,11 @@ class SolverOptions:
     between cg_forcing_min and this); cg_max_iter: PCG iteration cap per Newton step; armijo: sufficient
     decrease constant; max_halvings: line-search halvings before regularizing; max_regularizations:
     Levenberg shifts (x10 each) before giving up; preconditioner: "multigrid" (geometric V-cycle,
-    lcewarp/multigrid.py) or "jacobi" (3x3 block Jacobi)."""
+    lcewarp/multigrid.py) or "jacobi" (3x3 block Jacobi); stiffness_precision: storage of the
+    stiffness blocks (and the multigrid's coarse operators), "float64" or "float32". float32 halves
+    the memory traffic of every matrix product; energies, forces and the convergence test stay
+    float64, so the equilibrium is as accurate, only the Newton direction is rounded (~1e-7 of
+    the stiffness, times its condition number)."""
 
     rtol: float = 1e-6
     max_newton: int = 60
@@ -58,6 +62,18 @@ class SolverOptions:
     max_halvings: int = 30
     max_regularizations: int = 8
     preconditioner: str = "multigrid"  # "multigrid" (voxel meshes; else block Jacobi) | "jacobi"
+    stiffness_precision: str = "float64"  # "float64" | "float32"
+
+    def __post_init__(self):
+        if self.preconditioner not in ("multigrid", "jacobi"):
+            raise ValueError(f"preconditioner must be 'multigrid' or 'jacobi', got {self.preconditioner!r}")
+        if self.stiffness_precision not in ("float64", "float32"):
+            raise ValueError(f"stiffness_precision must be 'float64' or 'float32', got {self.stiffness_precision!r}")
+
+    @property
+    def block_dtype(self):
+        """Warp dtype of a stored 3x3 stiffness block."""
+        return wp.mat33f if self.stiffness_precision == "float32" else wp.mat33d
 
 
 @dataclass
@@ -95,7 +111,7 @@ class EquilibriumSolver:
             self.element_energy = wp.zeros(e, dtype=wp.float64)
             self.node_energy = wp.zeros(n, dtype=wp.float64)
             self.invalid = wp.zeros(1, dtype=wp.int32)
-            self.values = wp.zeros(model.block_count, dtype=wp.mat33d)
+            self.values = wp.zeros(model.block_count, dtype=self.options.block_dtype)
             self.block_inverse = wp.zeros(n, dtype=wp.mat33d)
             self.shift = wp.zeros(1, dtype=wp.float64)
             self.min_jacobian_per_element = wp.zeros(e, dtype=wp.float64)
@@ -200,7 +216,7 @@ class EquilibriumSolver:
         wp.launch(
             linalg.bsr_mv_free,
             dim=m.node_count,
-            inputs=[m.row_offsets, m.columns, self.values, x, m.fixed, self.shift],
+            inputs=[m.row_length, m.columns, self.values, x, m.fixed, self.shift],
             outputs=[y],
             device=m.device,
         )

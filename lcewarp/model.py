@@ -49,8 +49,8 @@ class Model:
             self.external_force = None
             if external_force is not None:
                 self.external_force = wp.array(np.asarray(external_force, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d)
-            row_offsets, columns, element_blocks, diag_index = block_sparsity(mesh)
-            self.row_offsets = wp.array(row_offsets, dtype=wp.int32)
+            row_length, columns, element_blocks, diag_index = block_sparsity(mesh)
+            self.row_length = wp.array(row_length, dtype=wp.int32)
             self.columns = wp.array(columns, dtype=wp.int32)
             self.element_blocks = wp.array(element_blocks, dtype=wp.int32)
             self.diag_index = wp.array(diag_index, dtype=wp.int32)
@@ -77,6 +77,7 @@ class Model:
 
     @property
     def block_count(self) -> int:
+        """Stored 3x3 blocks of the stiffness, padding slots included (see topology.block_sparsity)."""
         return self.columns.shape[0]
 
     @property

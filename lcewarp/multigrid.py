@@ -28,6 +28,7 @@ import warp as wp
 
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import linalg
+from lcewarp.topology import stored_blocks
 
 
 def structure_cells(mesh, s: int):
@@ -107,7 +108,7 @@ def coarsen(mesh, fixed: np.ndarray):
 @dataclass
 class Level:
     model: object  # the level's Model (mesh, constraints); for k > 0 a coarse voxel model
-    row_offsets: object = None  # Galerkin operator P^T A P of the finer level (k > 0), BSR
+    row_length: object = None  # Galerkin operator P^T A P of the finer level (k > 0), slot-major blocks
     columns: object = None
     values: object = None
     inverse: object = None  # block-Jacobi inverse (k > 0)
@@ -119,7 +120,6 @@ class Level:
     tmp: object = None
     d: object = None
     diag: object = None  # index of each row's diagonal block (k > 0)
-    block_rows: object = None  # row of each block of this level's operator (source of a Galerkin product)
 
 
 class MultigridPreconditioner:
@@ -156,10 +156,8 @@ class MultigridPreconditioner:
             prev = self.levels[-1]
             prev.parents = wp.array(parents, dtype=wp.int32, device=device)
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
-            offsets = prev.model.row_offsets.numpy()
-            prev.block_rows = wp.array(np.repeat(np.arange(len(offsets) - 1, dtype=np.int32), np.diff(offsets)), dtype=wp.int32, device=device)
             with wp.ScopedDevice(device):
-                lv = Level(cmodel, cmodel.row_offsets, cmodel.columns, wp.zeros(cmodel.block_count, dtype=wp.mat33d),
+                lv = Level(cmodel, cmodel.row_length, cmodel.columns, wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
                            wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index)
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
@@ -184,9 +182,9 @@ class MultigridPreconditioner:
             values = self.solver.values if k == 1 else fine.values
             dev = lv.model.device
             lv.values.zero_()
-            wp.launch(linalg.galerkin_accumulate, dim=len(fine.block_rows),
-                      inputs=[fine.block_rows, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
-                              lv.model.fixed, lv.row_offsets, lv.columns], outputs=[lv.values], device=dev)
+            wp.launch(linalg.galerkin_accumulate, dim=fine.model.block_count,
+                      inputs=[fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
+                              lv.model.fixed, lv.row_length, lv.columns], outputs=[lv.values], device=dev)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 
@@ -194,14 +192,15 @@ class MultigridPreconditioner:
         """Dense inverse of every structure's operator on the coarsest level (host, once)."""
         m = lv.model
         if lv.values is None:  # a single level: the fine stiffness itself
-            ro, cols, vals = m.row_offsets.numpy(), m.columns.numpy(), self.solver.values.numpy()
+            lengths, cols, vals = m.row_length.numpy(), m.columns.numpy(), self.solver.values.numpy()
         else:
-            ro, cols, vals = lv.row_offsets.numpy(), lv.columns.numpy(), lv.values.numpy()
+            lengths, cols, vals = lv.row_length.numpy(), lv.columns.numpy(), lv.values.numpy()
+        stored, rows = stored_blocks(lengths)
+        cols, vals = cols[stored], vals[stored]
         offsets = m.mesh.node_offsets
         counts = np.diff(offsets).astype(np.int32)
         size = 3 * int(counts.max())
         S = m.mesh.structure_count
-        rows = np.repeat(np.arange(m.node_count), np.diff(ro))
         s_of = m.mesh.structure_of_node[rows]
         li, lj = rows - offsets[s_of], cols - offsets[s_of]
         K = np.zeros((S, size, size))
@@ -249,7 +248,7 @@ class MultigridPreconditioner:
             self.solver.hessian_product(x, y)
             return
         m = lv.model
-        wp.launch(linalg.bsr_mv_free, dim=m.node_count, inputs=[lv.row_offsets, lv.columns, lv.values, x, m.fixed, self._zero_shift],
+        wp.launch(linalg.bsr_mv_free, dim=m.node_count, inputs=[lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift],
                   outputs=[y], device=m.device)
 
     def _inverse(self, k: int):

@@ -102,7 +102,8 @@ def build(scene: Scene, device: str | None = None) -> Setup:
         model, lights, temperature=sim.temperature, mechanics=plan.ran("mechanics"),
         inter_shadowing=plan.ran("inter_shadowing"), self_shadowing=plan.ran("self_shadowing"),
         photobleaching=plan.ran("photobleaching"), relaxation=plan.ran("relaxation"), coupling=sim.coupling,
-        solver_options=SolverOptions(rtol=sim.rtol, preconditioner=sim.preconditioner), tau_reference=m.tau_reference,
+        solver_options=SolverOptions(rtol=sim.rtol, preconditioner=sim.preconditioner,
+                                     stiffness_precision=sim.stiffness_precision), tau_reference=m.tau_reference,
         temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
         skip_steady=plan.ran("skip_steady"), light_transport=sim.light_transport,
     )

@@ -56,6 +56,9 @@ class SimulationSection(_Section):
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6  # relative force residual of each equilibrium
     # Newton-system preconditioner: geometric multigrid V-cycle, or 3x3 block Jacobi (lcewarp/mechanics.py).
     preconditioner: Literal["multigrid", "jacobi"] = "multigrid"
+    # Storage of the stiffness blocks: float32 halves the traffic of every matrix product; forces,
+    # energies and the convergence test stay float64 (lcewarp/mechanics.py SolverOptions).
+    stiffness_precision: Literal["float64", "float32"] = "float64"
     # Light transport: ray march hex by hex (exact path lengths) or SPEC's upstream recursion (lcewarp/light.py).
     light_transport: Literal["march", "recursion"] = "march"
     # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.

@@ -7,6 +7,8 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``rtol``: relative force residual of each equilibrium, 1e-4 ... 1e-8;
 - ``coupling``: split (first order) and predictor-corrector (second order);
 - ``preconditioner``: multigrid and block Jacobi (the same answer to rtol: this knob shows cost only);
+- ``precision``: stiffness blocks stored in float32 or float64 (forces and the convergence test
+  stay float64, so the answer is the same to rtol: this knob shows cost only);
 - ``light_transport``: SPEC's upstream recursion and the hex-by-hex ray march (exact path lengths);
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.
 
@@ -14,7 +16,7 @@ The error of a run is measured against the most accurate run of its ladder (fine
 smallest dt, tightest rtol, predictor-corrector), on what a user reads off a result: the tip
 trajectory (max and RMS distance over the frames, um), the twist (max difference, deg), the
 time of maximum tip displacement (s) and the final tip position (um). Observed convergence
-orders come from successive errors. Mechanics is float64 only (float32 is not offered: the
+orders come from successive errors. Energies and forces are float64 whatever the knob (the
 energy line search and 1e-6 residuals need the digits); the ray geometry is always float32.
 
 Output: ``<out>/<name>_study.csv``, a printed table (device named), and
@@ -33,7 +35,7 @@ import numpy as np
 
 from lcewarp.scene import Scene, load_scene
 
-KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "light_transport", "model")
+KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "precision", "light_transport", "model")
 
 
 @dataclass
@@ -58,6 +60,7 @@ def ladders(scene: Scene) -> dict[str, list]:
         "rtol": [1e-4, 1e-5, 1e-6, 1e-8],
         "coupling": ["split", "predictor-corrector"],
         "preconditioner": ["jacobi", "multigrid"],
+        "precision": ["float32", "float64"],
         "light_transport": ["recursion", "march"],
         "model": ["analytic", "discrete", "fem"],
     }
@@ -73,6 +76,8 @@ def _override(knob: str, value, scene: Scene) -> list[str]:
         return [f"simulation.rtol={value}"]
     if knob in ("coupling", "model", "preconditioner", "light_transport"):
         return [f'simulation.{knob}="{value}"']
+    if knob == "precision":
+        return [f'simulation.stiffness_precision="{value}"']
     raise ValueError(f"unknown knob {knob!r}; use one of {KNOBS}")
 
 

@@ -83,10 +83,14 @@ def _block_sparsity(hexes: np.ndarray, node_count: int):
 
 
 def block_sparsity(mesh: HexMesh):
-    """CSR pattern of 3x3 blocks coupling nodes that share an element (block diagonal by structure).
+    """Pattern of 3x3 blocks coupling nodes that share an element (block diagonal by structure),
+    stored slot-major (ELLPACK): block s of row i lives at index s * N + i, so the threads of a
+    warp, one per row, read consecutive blocks at every slot (coalesced on a GPU); the columns of
+    a row ascend with s.
 
-    Returns row_offsets (N+1,), columns (nnzb,), element_blocks (E, 64) with the block index of
-    (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
+    Returns row_length (N,), columns (W * N,) with W the longest row (27 on a voxel lattice; a
+    padding slot holds its own row and is never written), element_blocks (E, 64) with the block
+    index of (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
     """
     parts, block_offset = [], 0
     for s, n0, e0, (ro, cols, eb, di) in per_structure(mesh, _block_sparsity):
@@ -94,7 +98,30 @@ def block_sparsity(mesh: HexMesh):
         block_offset += len(cols)
     row_offsets = np.concatenate([p[0] for p in parts] + [np.array([block_offset])])
     columns, element_blocks, diag_index = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
-    return tuple(a.astype(np.int32) for a in (row_offsets, columns, element_blocks, diag_index))
+    return slot_major(row_offsets, columns, element_blocks, diag_index)
+
+
+def slot_major(row_offsets, columns, element_blocks, diag_index):
+    """The CSR pattern (row_offsets, columns) and block indices into it, re-indexed slot-major
+    (see block_sparsity): (row_length, columns, element_blocks, diag_index), int32."""
+    n = len(row_offsets) - 1
+    row_length = np.diff(row_offsets)
+    width = int(row_length.max()) if n else 0
+    rows = np.repeat(np.arange(n), row_length)
+    new_index = (np.arange(len(columns)) - row_offsets[rows]) * n + rows
+    slot_columns = np.tile(np.arange(n), width)
+    slot_columns[new_index] = columns
+    return tuple(a.astype(np.int32) for a in (row_length, slot_columns, new_index[element_blocks], new_index[diag_index]))
+
+
+def stored_blocks(row_length):
+    """(index, row) of every stored (non-padding) block of a slot-major pattern, row by row."""
+    row_length = np.asarray(row_length)
+    n = len(row_length)
+    rows = np.repeat(np.arange(n), row_length)
+    starts = np.concatenate([[0], np.cumsum(row_length)[:-1]])
+    slots = np.arange(len(rows)) - starts[rows]
+    return slots * n + rows, rows
 
 
 def boundary_triangles(mesh: HexMesh):

@@ -75,13 +75,14 @@ def test_several_structures_keep_separate_nodes_and_offsets():
 
 
 def test_topology_tables_of_several_structures_match_a_direct_build():
-    from lcewarp.topology import _block_sparsity, _face_neighbors, _node_elements, block_sparsity, face_neighbors, node_elements
+    from lcewarp.topology import (_block_sparsity, _face_neighbors, _node_elements, block_sparsity, face_neighbors,
+                                  node_elements, slot_major)
 
     mesh = build_hex_mesh([post_structure("square", 6.0, 9.0, 3.0, center=(0, 0)),
                            post_structure("circle", 12.0, 6.0, 3.0, center=(30, 0)),
                            post_structure("square", 6.0, 9.0, 3.0, center=(60, 0))])
     n = mesh.node_count
-    for got, want in zip(block_sparsity(mesh), _block_sparsity(mesh.hexes, n)):
+    for got, want in zip(block_sparsity(mesh), slot_major(*_block_sparsity(mesh.hexes, n))):
         assert np.array_equal(got, want)
     direct = _face_neighbors(mesh.hexes, n)
     assert np.array_equal(face_neighbors(mesh), direct)
@@ -89,3 +90,29 @@ def test_topology_tables_of_several_structures_match_a_direct_build():
     assert (direct < 0).sum() == len(mesh.boundary_quads)
     for got, want in zip(node_elements(mesh), _node_elements(mesh.hexes, n)):
         assert np.array_equal(got, want)
+
+
+def test_slot_major_stiffness_pattern_addresses_every_node_pair_once():
+    """Block s of row i at s * N + i: every (node a, node b) of an element maps to one block of
+    row a, column b; columns ascend along a row; padding slots are never addressed."""
+    from lcewarp.topology import block_sparsity, stored_blocks
+
+    mesh = build_hex_mesh([post_structure("circle", 12.0, 9.0, 3.0, center=(0, 0)),
+                           post_structure("square", 6.0, 6.0, 3.0, center=(30, 0))])
+    n = mesh.node_count
+    row_length, columns, element_blocks, diag_index = block_sparsity(mesh)
+    width = len(columns) // n
+    assert len(columns) == width * n and row_length.max() == width == 27
+    rows_of_pair = np.repeat(mesh.hexes, 8, axis=1)
+    cols_of_pair = np.tile(mesh.hexes, (1, 8))
+    assert np.array_equal(element_blocks % n, rows_of_pair)
+    assert np.array_equal(columns[element_blocks], cols_of_pair)
+    assert np.all(element_blocks // n < row_length[rows_of_pair])
+    stored, rows = stored_blocks(row_length)
+    assert np.array_equal(np.unique(element_blocks), np.sort(stored))  # every stored block is some node pair
+    pairs = rows.astype(np.int64) * n + columns[stored]
+    assert len(np.unique(pairs)) == len(pairs)
+    assert np.all(np.diff(pairs) > 0)  # row by row, columns ascending
+    assert np.array_equal(diag_index % n, np.arange(n)) and np.array_equal(columns[diag_index], np.arange(n))
+    padding = np.setdiff1d(np.arange(len(columns)), stored)
+    assert np.array_equal(columns[padding], padding % n)

@@ -358,11 +358,13 @@ def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(dev
     assert its_mg < 0.25 * its
 
 
-def _dense_bsr(row_offsets, columns, values, n):
+def _dense_bsr(row_length, columns, values, n):
+    from lcewarp.topology import stored_blocks
+
     A = np.zeros((3 * n, 3 * n))
-    rows = np.repeat(np.arange(n), np.diff(row_offsets))
-    for b, (i, j) in enumerate(zip(rows, columns)):
-        A[3 * i:3 * i + 3, 3 * j:3 * j + 3] = values[b]
+    stored, rows = stored_blocks(row_length)
+    for b, i in zip(stored, rows):
+        A[3 * i:3 * i + 3, 3 * columns[b]:3 * columns[b] + 3] = values[b]
     return A
 
 
@@ -384,7 +386,7 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     solver.assemble_hessian(bent.positions, bent.trans_fraction)
     mg.refresh()
     N, Nc = model.node_count, coarse.model.node_count
-    A = _dense_bsr(model.row_offsets.numpy(), model.columns.numpy(), solver.values.numpy(), N)
+    A = _dense_bsr(model.row_length.numpy(), model.columns.numpy(), solver.values.numpy(), N)
     parents, weights = mg.levels[0].parents.numpy(), mg.levels[0].weights.numpy()
     free_f, free_c = (~model.fixed_mask).reshape(-1), (~coarse.model.fixed_mask).reshape(-1)
     P = np.zeros((3 * N, 3 * Nc))
@@ -394,7 +396,7 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
                 P[3 * i + a, 3 * parents[i, k] + a] += weights[i, k]
     P *= free_f[:, None] * free_c[None, :]
     expected = P.T @ A @ P
-    got = _dense_bsr(coarse.row_offsets.numpy(), coarse.columns.numpy(), coarse.values.numpy(), Nc)
+    got = _dense_bsr(coarse.row_length.numpy(), coarse.columns.numpy(), coarse.values.numpy(), Nc)
     scale = np.abs(expected).max()
     assert np.abs(got - expected).max() < 1e-12 * scale
     assert np.abs(before - coarse.values.numpy()).max() > 1e-3 * scale  # the stiffness did change
@@ -433,3 +435,32 @@ def test_multigrid_newton_solve_matches_jacobi(device):
         assert report.converged
         results.append(state.positions.numpy())
     assert np.abs(results[0] - results[1]).max() < 1e-6
+
+
+@pytest.mark.parametrize("preconditioner", ["multigrid", "jacobi"])
+def test_float32_stiffness_reaches_the_float64_equilibrium(device, preconditioner):
+    """float32 storage of the stiffness only rounds the Newton direction: the converged shape is
+    the float64 one to the solve tolerance, and Newton still converges in about as many steps."""
+    material = Material(beta=2.0)
+    shapes, newton = {}, {}
+    for precision in ("float64", "float32"):
+        model = post_model(device, 12.0, 60.0, 3.0, material=material)
+        x = model.mesh.rest_positions[:, 0]
+        options = SolverOptions(preconditioner=preconditioner, stiffness_precision=precision, rtol=1e-9)
+        state, solver, report = solve(model, trans_fraction=np.where(x > 3.0, 0.2, 1.0), options=options)
+        assert report.converged and solver.preconditioner_fallbacks == 0
+        assert solver.values.dtype == (wp.mat33f if precision == "float32" else wp.mat33d)
+        if preconditioner == "multigrid":
+            assert solver.multigrid.levels[1].values.dtype == solver.values.dtype
+        shapes[precision], newton[precision] = state.positions.numpy(), report.newton_iterations
+    displacement = np.abs(shapes["float64"] - model.mesh.rest_positions).max()
+    assert displacement > 1.0  # a real deformation (um)
+    assert np.abs(shapes["float32"] - shapes["float64"]).max() < 1e-6
+    assert newton["float32"] <= newton["float64"] + 2
+
+
+def test_solver_options_reject_unknown_methods():
+    with pytest.raises(ValueError, match="stiffness_precision"):
+        SolverOptions(stiffness_precision="float16")
+    with pytest.raises(ValueError, match="preconditioner"):
+        SolverOptions(preconditioner="amg")
