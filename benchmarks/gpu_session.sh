@@ -4,7 +4,8 @@
 #   bash benchmarks/gpu_session.sh mechanics OUT    # bench_mechanics 1/16/100 (+400 multigrid), peers' problem n = 10/20/40
 #   bash benchmarks/gpu_session.sh peers OUT PEERS  # refinement test on CUDA, torch-fem and warp.fem on CUDA (PEERS: ../shared/peers)
 #   bash benchmarks/gpu_session.sh arrays OUT       # bench_arrays 1/16/100/400, bench_light 1/16/400
-#   bash benchmarks/gpu_session.sh profile OUT      # bench_mechanics 1/16/100/400, V-cycle profile 1/100, bench_arrays, bench_light
+#   bash benchmarks/gpu_session.sh profile OUT      # bench_mechanics 1/16/100 (float64, float32 stiffness), V-cycle profile 1/100
+#   bash benchmarks/gpu_session.sh mech400 OUT      # bench_mechanics 400 posts, multigrid, float64 and float32 stiffness
 #   bash benchmarks/gpu_session.sh showcase OUT     # 400-post showcase (6 um, 120 s lit + 120 s dark), 16-post string study
 # Each writes its tables to OUT/<stage>.txt.
 set -u
@@ -26,9 +27,11 @@ peers)
   T=200 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
   ;;
 profile)
-  T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100
-  T=120 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid
-  T=90 run python3 benchmarks/profile_multigrid.py --device cuda --posts 1 100
+  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100 --precisions float64,float32
+  T=120 run python3 benchmarks/profile_multigrid.py --device cuda --posts 1 100
+  ;;
+mech400)
+  T=450 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid --precisions float64,float32
   ;;
 arrays)
   T=420 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2

@@ -67,19 +67,26 @@ def ray_triangle_t(origin: wp.vec3, direction: wp.vec3, a: wp.vec3, b: wp.vec3, 
     return wp.dot(e2, qvec) * inv
 
 
+mat83f = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
+
+
 @wp.func
 def element_exit(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, origin: wp.vec3, direction: wp.vec3) -> wp.vec2:
     """(t, face) where the ray leaves hex e: the farthest crossing with a face triangle whose
     outward normal faces along the ray. Faces the ray enters through or runs along are never
     exits, so a ray along an edge or through a corner cannot bounce back; t = -1 if none."""
+    # The 8 corners are gathered once (each is shared by three faces).
+    corners = mat83f()
+    for k in range(8):
+        corners[k] = points[hexes[e, k]]
     best_t = float(-1.0)
     best_face = float(-1.0)
     tol = float(1.0e-5)
     for f in range(6):
-        p0 = points[hexes[e, FACE_NODES[f, 0]]]
-        p1 = points[hexes[e, FACE_NODES[f, 1]]]
-        p2 = points[hexes[e, FACE_NODES[f, 2]]]
-        p3 = points[hexes[e, FACE_NODES[f, 3]]]
+        p0 = corners[FACE_NODES[f, 0]]
+        p1 = corners[FACE_NODES[f, 1]]
+        p2 = corners[FACE_NODES[f, 2]]
+        p3 = corners[FACE_NODES[f, 3]]
         t = float(-1.0)
         if wp.dot(wp.cross(p1 - p0, p2 - p0), direction) > 0.0:
             t = wp.max(t, ray_triangle_t(origin, direction, p0, p1, p2, tol))
