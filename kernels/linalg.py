@@ -156,6 +156,13 @@ def axpy_to(x: wp.array(dtype=wp.vec3d), alpha: wp.float64, d: wp.array(dtype=wp
 
 
 @wp.kernel(enable_backward=False)
+def extrapolate_to(older: wp.array(dtype=wp.vec3d), newer: wp.array(dtype=wp.vec3d), ratio: wp.float64, out: wp.array(dtype=wp.vec3d)):
+    """out = newer + ratio (newer - older)."""
+    i = wp.tid()
+    out[i] = newer[i] + ratio * (newer[i] - older[i])
+
+
+@wp.kernel(enable_backward=False)
 def negate_to(src: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
     i = wp.tid()
     out[i] = -src[i]

@@ -89,6 +89,7 @@ class SolveReport:
     step_lengths: list = field(default_factory=list)
     negative_curvature: int = 0
     regularizations: int = 0
+    started_from_guess: bool = False
     message: str = ""
 
     @property
@@ -363,10 +364,12 @@ class EquilibriumSolver:
         self.energy_gradient(self.model.rest_positions, trans_fraction, self.trial_gradient)
         return math.sqrt(self.dot(self.trial_gradient, self.trial_gradient))
 
-    def solve(self, state) -> SolveReport:
+    def solve(self, state, guess=None) -> SolveReport:
         """Move ``state.positions`` to the equilibrium for ``state.trans_fraction`` (warm start).
 
-        Raises EquilibriumError (state unchanged) if it does not converge.
+        guess: optional other start (vec3d array, e.g. the shape extrapolated from earlier steps);
+        Newton starts from it instead of the state's positions if it is admissible and its energy
+        is lower. Raises EquilibriumError (state unchanged) if it does not converge.
         """
         opt, m = self.options, self.model
         x, tf = state.positions, state.trans_fraction
@@ -380,6 +383,15 @@ class EquilibriumSolver:
             raise EquilibriumError(reason, report)
 
         energy, valid = self.energy_gradient(x, tf, self.gradient)
+        if guess is not None:
+            guess_energy, guess_valid = self.energy_gradient(guess, tf, self.trial_gradient)
+            # Lower energy = nearer the minimum in the stiffness norm (E - E* ~ |x - x*|_H^2 / 2);
+            # the force residual is no judge, dominated as it is by the stiffest local modes.
+            if guess_valid and (not valid or guess_energy < energy):
+                wp.copy(x, guess)
+                energy, valid = guess_energy, True
+                self.gradient, self.trial_gradient = self.trial_gradient, self.gradient
+                report.started_from_guess = True
         if not valid:
             fail("the starting configuration has an inverted element or exceeds the Gent limit")
         self.shift.zero_()

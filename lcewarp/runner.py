@@ -238,12 +238,14 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
             except ValueError:
                 checkpoint = None  # killed before its first checkpoint: start afresh
         if checkpoint is not None:
-            t0, positions, trans, frames, scene_text = checkpoint
+            t0, positions, trans, frames, scene_text, shape_history = checkpoint
             if scene_text != scene_to_toml(scene):
                 raise SceneError(f"--resume: {h5_path} was written for a different scene; remove it or run without --resume")
             state.positions.assign(positions)
             state.trans_fraction.assign(trans)
             state.time = t0
+            if simulation.shape_history is not None:
+                simulation.shape_history.restore(shape_history, state.positions)
             first = frames
             writer = ResultWriter(h5_path, resume=True, frames=frames)
         else:
@@ -265,6 +267,7 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
             surface_trans_fraction=trans[surface_nodes].astype(np.float32),
             light_on=np.array([l.is_on(state.time) for l in setup.lights], dtype=np.int8), positions=x,
             trans_fraction=trans, fields={n: values[n] for n in fields},
+            shape_history=simulation.shape_history.snapshot() if writer is not None and simulation.shape_history else None,
         )
         if writer is not None:
             writer.append(frame)
@@ -273,13 +276,10 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         for n in fields:
             recorded_fields[n].append(frame.fields[n])
 
-    bar = _progress(progress, scene, times[-1], state.time)
-    start = time.perf_counter()
-    complete = False
-    interrupted = None
-    restore_term = sigterm_as_interrupt()
+    guard = RunGuard(writer, _progress(progress, scene, times[-1], state.time), simulation.log.as_dict)
+    bar = guard.bar
     steps = 0
-    try:
+    with guard:
         if first == 0:
             record()
         for target in times[max(first, 1):]:
@@ -292,19 +292,10 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
                                      f"frames written so far are kept") from err
                 steps += 1
                 if bar is not None:
-                    bar.update(state.time, time.perf_counter() - start)
+                    bar.update(state.time, time.perf_counter() - guard.start)
             state.time = float(target)
             record()
-        complete = True
-    except KeyboardInterrupt as err:
-        interrupted = err
-    finally:
-        wall = time.perf_counter() - start
-        restore_term()
-        if bar is not None:
-            bar.close()
-        if writer is not None:
-            writer.close(complete, wall, simulation.log.as_dict())
+        guard.complete = True
     files = {}
     if write_files:
         files["h5"] = h5_path
@@ -313,10 +304,10 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         name=scene.simulation.name, time=np.array(recorded["time"]), tip=np.array(recorded["tip"]),
         twist=np.array(recorded["twist"]), structure_names=setup.names, rest_centers=setup.rest_centers,
         fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=setup.effects, files=files,
-        wall_time=wall, complete=complete, device=model.device, log=simulation.log,
+        wall_time=guard.wall, complete=guard.complete, device=model.device, log=simulation.log,
     )
-    if interrupted is not None:
-        raise RunInterrupted(result) from interrupted
+    if guard.interrupted is not None:
+        raise RunInterrupted(result) from guard.interrupted
     wp.synchronize_device(model.device)
     return result
 
@@ -333,6 +324,34 @@ def sigterm_as_interrupt():
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
     return restore
+
+
+class RunGuard:
+    """The time loop's frame: SIGTERM handled as Ctrl-C, an interruption caught (kept in
+    ``interrupted``), and whatever happens the progress bar and the result file closed, the file
+    marked complete only if the loop set ``complete``; ``wall`` is the loop's wall time (s).
+    log: a callable giving the run log stored with the file (or None)."""
+
+    def __init__(self, writer, bar=None, log=None):
+        self.writer, self.bar, self.log = writer, bar, log
+        self.complete, self.interrupted, self.wall = False, None, 0.0
+
+    def __enter__(self):
+        self._restore_term = sigterm_as_interrupt()
+        self.start = time.perf_counter()
+        return self
+
+    def __exit__(self, kind, err, traceback) -> bool:
+        self.wall = time.perf_counter() - self.start
+        self._restore_term()
+        if self.bar is not None:
+            self.bar.close()
+        if self.writer is not None:
+            self.writer.close(self.complete, self.wall, self.log() if self.log is not None else None)
+        if isinstance(err, KeyboardInterrupt):
+            self.interrupted = err
+            return True  # the caller raises RunInterrupted with what was recorded
+        return False
 
 
 class RunInterrupted(KeyboardInterrupt):

@@ -35,6 +35,7 @@ import warp as wp
 from lcewarp.chemistry import Isomerization
 from lcewarp.effects import order_parameter, temperature_at
 from lcewarp.kernels.isomerization import average_fields, split_error_estimate
+from lcewarp.kernels.linalg import extrapolate_to
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 
@@ -56,6 +57,7 @@ class StepLog:
     newton_iterations: int = 0
     cg_iterations: int = 0
     mechanics_solves: int = 0
+    extrapolated_starts: int = 0  # solves that started from the shape extrapolated from the last two
     light_updates: int = 0
     chemistry_steps: int = 0
     steady_skips: int = 0
@@ -66,6 +68,70 @@ class StepLog:
 
     def as_dict(self) -> dict:
         return {k: (v if not isinstance(v, list) else [list(x) for x in v]) for k, v in self.__dict__.items()}
+
+
+class ShapeHistory:
+    """The last two solved shapes and, from them, the start of the next equilibrium solve: the
+    linear extrapolation x1 + r (x1 - x0), r = (t - t1) / (t1 - t0) (capped at MAX_RATIO).
+
+    Under a smoothly moving front it is an O(dt^2) guess where the last shape is O(dt): on the
+    1-post benchmark (3 um, dt = 1 s) a step then takes 3 Newton / ~100 PCG iterations instead of
+    4 / ~190. The solver takes the guess only if its energy is the lower one, so a bad guess (a
+    light just switched) costs one energy evaluation and nothing else.
+    """
+
+    MAX_RATIO = 4.0
+
+    def __init__(self, model):
+        self.model = model
+        with wp.ScopedDevice(model.device):
+            self._spare = [wp.zeros(model.node_count, dtype=wp.vec3d) for _ in range(2)]
+            self.guess = wp.zeros(model.node_count, dtype=wp.vec3d)
+        self.entries = []  # [(time s, positions)], ascending in time, at most 2
+
+    def clear(self) -> None:
+        self._spare += [a for _, a in self.entries]
+        self.entries = []
+
+    def record(self, t: float, positions) -> None:
+        """positions (um) solved for time t; a shape at or after t (a step redone) is dropped."""
+        while self.entries and self.entries[-1][0] >= t:
+            self._spare.append(self.entries.pop()[1])
+        if len(self.entries) == 2:
+            self._spare.append(self.entries.pop(0)[1])
+        slot = self._spare.pop()
+        wp.copy(slot, positions)
+        self.entries.append((t, slot))
+
+    def extrapolate(self, t: float):
+        """The guess for time t (self.guess), or None without two earlier shapes."""
+        if len(self.entries) < 2:
+            return None
+        (t0, x0), (t1, x1) = self.entries
+        if not t0 < t1 < t:
+            return None
+        ratio = min((t - t1) / (t1 - t0), self.MAX_RATIO)
+        wp.launch(extrapolate_to, dim=self.model.node_count, inputs=[x0, x1, ratio], outputs=[self.guess], device=self.model.device)
+        return self.guess
+
+    def snapshot(self):
+        """(t0, t1, x0 (N, 3)) for a checkpoint, with t0 = NaN and x0 None if only one shape is
+        held, or None if none; the newest shape (at t1) is the state's positions then."""
+        if not self.entries:
+            return None
+        if len(self.entries) == 1:
+            return math.nan, self.entries[0][0], None
+        (t0, x0), (t1, _) = self.entries
+        return t0, t1, x0.numpy().copy()
+
+    def restore(self, snapshot, positions) -> None:
+        """Undo snapshot(): positions is the state's (solved at t1)."""
+        self.clear()
+        if snapshot is not None:
+            t0, t1, x0 = snapshot
+            if x0 is not None and math.isfinite(t0):
+                self.record(t0, wp.array(np.asarray(x0), dtype=wp.vec3d, device=self.model.device))
+            self.record(t1, positions)
 
 
 class Simulation:
@@ -120,6 +186,7 @@ class Simulation:
                                     self_shadowing=self_shadowing, transport=light_transport)
         self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
         self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
+        self.shape_history = ShapeHistory(model) if mechanics else None
         self.log = StepLog()
         self._dark_time = 0.0  # skipped dark time not yet applied to the trans fraction, s
         self._max_cis_bound = math.inf  # upper bound of the cis fraction while dark, or inf
@@ -210,7 +277,9 @@ class Simulation:
         if self.solver is None:
             return
         self.solver.order_scale = self._order_scale(t)
-        report = self.solver.solve(state)
+        report = self.solver.solve(state, guess=self.shape_history.extrapolate(t))
+        self.shape_history.record(t, state.positions)
+        self.log.extrapolated_starts += int(report.started_from_guess)
         self._solved_order_scale = self.solver.order_scale
         self._shape_current = True
         if self.check_jacobian:

@@ -266,6 +266,33 @@ def test_predictor_corrector_is_second_order_and_split_first_order(device):
     assert err["predictor-corrector"][1] < err["split"][1]
 
 
+@pytest.mark.parametrize("coupling", ["split", "predictor-corrector"])
+def test_extrapolated_start_changes_only_the_cost_of_a_step(device, coupling):
+    """Each equilibrium solve may start from the shape extrapolated from the last two: the
+    trajectory is the same to the solver tolerance, and a smoothly moving front costs fewer PCG
+    iterations; across the light switching off the guess is refused or harmless."""
+    from lcewarp.mechanics import SolverOptions
+
+    runs = {}
+    for extrapolate in (True, False):
+        model = post(device, size=12.0, height=60.0)
+        light = DirectionalLight((-1.0, 0.0, -0.3), 115.0, on=[(0.0, 8.0)])
+        sim = Simulation(model, [light], coupling=coupling, solver_options=SolverOptions(rtol=1e-9))
+        if not extrapolate:
+            sim.shape_history.extrapolate = lambda t: None
+        state, top, tips = State(model), TopFaces(model.mesh), []
+        for _ in range(12):
+            sim.step(state, 1.0)
+            tips.append(top.measure(state.positions.numpy())[0][0])
+        runs[extrapolate] = (np.array(tips), sim.log)
+    (with_guess, log), (without, log_plain) = runs[True], runs[False]
+    assert np.abs(with_guess[7, 0]) > 0.1  # the post did bend (um)
+    assert np.abs(with_guess - without).max() < 1e-6
+    assert log.extrapolated_starts >= 5 and log_plain.extrapolated_starts == 0
+    # predictor-corrector: only its predictor solves extrapolate (the corrector starts from the predictor's shape).
+    assert log.cg_iterations < (0.85 if coupling == "split" else 0.93) * log_plain.cg_iterations
+
+
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
 @pytest.mark.parametrize("transport", ["march", "recursion"])
 def test_light_cpu_and_cuda_agree(rng, transport):

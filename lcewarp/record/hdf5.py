@@ -3,8 +3,9 @@
 Every frame is flushed, so a crash loses at most the frame in flight and a reader can open the
 file while the run writes it. ``time`` is extended last in each frame: a frame counts as written
 once its time is there. A small ``checkpoint`` group holds the full state of the last frames
-(positions, trans fraction) in two slots written alternately, each slot's time last, so that
-whenever a writer dies one slot is complete and an interrupted run resumes exactly.
+(positions, trans fraction, and the solved shape before it with its time, which the next
+equilibrium solve extrapolates from) in two slots written alternately, each slot's time last, so
+that whenever a writer dies one slot is complete and an interrupted run resumes exactly.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-FORMAT_VERSION = 2  # 2: two checkpoint slots
+FORMAT_VERSION = 3  # 2: two checkpoint slots; 3: the shape history in each slot
 CHECKPOINT_SLOTS = 2
 LOG_BYTES = 1 << 16
 FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
@@ -26,7 +27,9 @@ FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
 class Frame:
     """One recorded instant. time s; tip (P, 3) um; twist (P,) deg; surface_positions (S, 3) um;
     surface_trans_fraction (S,); light_on (L,); fields: name -> (N, ...) per-node arrays;
-    positions (N, 3) and trans_fraction (N,) of all nodes (the checkpoint)."""
+    positions (N, 3) and trans_fraction (N,) of all nodes (the checkpoint); shape_history: None or
+    (t0 s, t1 s, positions at t0 (N, 3)), the two last solved shapes (the one at t1 is positions;
+    t0 NaN and no positions if only that one was held)."""
 
     time: float
     tip: np.ndarray
@@ -37,6 +40,7 @@ class Frame:
     positions: np.ndarray
     trans_fraction: np.ndarray
     fields: dict = field(default_factory=dict)
+    shape_history: tuple | None = None
 
 
 @dataclass
@@ -143,6 +147,8 @@ class ResultWriter:
         c = f.create_group("checkpoint")
         c.create_dataset("positions", shape=(CHECKPOINT_SLOTS, N, 3), dtype=np.float64)
         c.create_dataset("trans_fraction", shape=(CHECKPOINT_SLOTS, N), dtype=np.float64)
+        c.create_dataset("previous_positions", shape=(CHECKPOINT_SLOTS, N, 3), dtype=np.float64)
+        c.create_dataset("history_time", data=np.full((CHECKPOINT_SLOTS, 2), np.nan))  # (t0, t1); NaN: no history
         c.create_dataset("time", data=np.full(CHECKPOINT_SLOTS, -np.inf))  # -inf: slot not written yet
         s = f.create_group("status")
         s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
@@ -182,6 +188,11 @@ class ResultWriter:
         where = slot if f["checkpoint/positions"].ndim == 3 else Ellipsis  # format 1 files: one slot
         f["checkpoint/positions"][where] = frame.positions
         f["checkpoint/trans_fraction"][where] = frame.trans_fraction
+        if "checkpoint/history_time" in f:  # format 3
+            history = frame.shape_history
+            f["checkpoint/history_time"][slot] = (history[0], history[1]) if history is not None else (np.nan, np.nan)
+            if history is not None and history[2] is not None:
+                f["checkpoint/previous_positions"][slot] = history[2]
         f.flush()
         f["checkpoint/time"][slot] = frame.time
         f.flush()
@@ -200,8 +211,9 @@ class ResultWriter:
 
 
 def read_checkpoint(path: str | Path):
-    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML) of a result file:
-    the state of its checkpoint and the number of frames up to it."""
+    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML, shape history) of a
+    result file: the state of its checkpoint, the number of frames up to it, and the shape
+    history as Frame.shape_history (None if not stored: format 1 and 2 files, or none yet)."""
     with h5py.File(path, "r", libver="latest", swmr=True) as f:
         times = f["time"][...]
         slot, checkpoint_time = checkpoint_slot(f)
@@ -209,12 +221,18 @@ def read_checkpoint(path: str | Path):
         if frames == 0 or slot < 0:
             raise ValueError(f"{path}: no frame was written; nothing to resume from")
         single = f["checkpoint/positions"].ndim == 2  # format 1: one slot
+        history = None
+        if "checkpoint/history_time" in f:
+            t0, t1 = f["checkpoint/history_time"][slot]
+            if np.isfinite(t1):  # t0 NaN: only the shape at t1 (the checkpoint's own) was held
+                history = (float(t0), float(t1), f["checkpoint/previous_positions"][slot] if np.isfinite(t0) else None)
         return (
             float(times[frames - 1]),
             f["checkpoint/positions"][...] if single else f["checkpoint/positions"][slot],
             f["checkpoint/trans_fraction"][...] if single else f["checkpoint/trans_fraction"][slot],
             frames,
             str(f.attrs["scene"]),
+            history,
         )
 
 

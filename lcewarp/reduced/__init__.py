@@ -116,7 +116,7 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
     :class:`lcewarp.runner.Result` (time s, tip (T, P, 3) um, twist (T, P) deg, fields per surface
     node) and, with write_files, ``<out_dir>/<name>.h5`` plus the USD stage and plots as the scene's
     [output] asks (no XDMF: the reduced models have no hexes)."""
-    from lcewarp.runner import Result, RunInterrupted, frame_times, sigterm_as_interrupt
+    from lcewarp.runner import Result, RunGuard, RunInterrupted, _progress, frame_times
     from lcewarp.scene import SceneError
 
     model = scene.simulation.model
@@ -148,31 +148,14 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
         writer = ResultWriter(h5_path, _header(scene, engine, posts, lights, fields, device_name))
     recorded = {k: [] for k in ("time", "tip", "twist")}
     recorded_fields = {n: [] for n in fields}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=float(times[-1]), unit="s sim", desc=scene.simulation.name,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
-    restore_term = sigterm_as_interrupt()
-    start = time.perf_counter()
-    complete, interrupted = False, None
-    try:
+    guard = RunGuard(writer, _progress(progress, scene, float(times[-1]), 0.0))
+    with guard:
         for t in times:
             engine.advance(float(t))
             _record(engine, float(t), lights, fields, writer, recorded, recorded_fields)
-            if bar is not None:
-                bar.update(float(t) - bar.n)
-        complete = True
-    except KeyboardInterrupt as err:
-        interrupted = err
-    finally:
-        wall = time.perf_counter() - start
-        restore_term()
-        if bar is not None:
-            bar.close()
-        if writer is not None:
-            writer.close(complete, wall)
+            if guard.bar is not None:
+                guard.bar.update(float(t), time.perf_counter() - guard.start)
+        guard.complete = True
     files = {}
     if write_files:
         files["h5"] = h5_path
@@ -187,11 +170,11 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
     result = Result(
         name=scene.simulation.name, time=np.array(recorded["time"]), tip=np.array(recorded["tip"]).reshape(-1, len(posts), 3),
         twist=np.array(recorded["twist"]).reshape(-1, len(posts)), structure_names=posts.names, rest_centers=posts.centers,
-        fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=engine.effects, files=files, wall_time=wall,
-        complete=complete, device=device_name,
+        fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=engine.effects, files=files, wall_time=guard.wall,
+        complete=guard.complete, device=device_name,
     )
-    if interrupted is not None:
-        raise RunInterrupted(result) from interrupted
+    if guard.interrupted is not None:
+        raise RunInterrupted(result) from guard.interrupted
     return result
 
 
