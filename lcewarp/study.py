@@ -19,6 +19,9 @@ time of maximum tip displacement (s) and the final tip position (um). Observed c
 orders come from successive errors. Energies and forces are float64 whatever the knob (the
 energy line search and 1e-6 residuals need the digits); the ray geometry is always float32.
 
+Wall times exclude one-time costs: each set of methods first runs two untimed steps on a coarse
+voxel (kernel compilation, module loading).
+
 Output: ``<out>/<name>_study.csv``, a printed table (device named), and
 ``<out>/<name>_study.png``: error against wall time (the Pareto front marked).
 """
@@ -118,10 +121,12 @@ def run_study(scene_path, knobs=KNOBS, device=None, out_dir="results", base_over
         for i in range(depth):
             ov = base + [o for k in together for o in _override(k, ladder[k][i - depth + len(ladder[k])], scene)]
             plan.append(StudyRun("combined", i, ov))
+    warmed = set()
     try:
         for r in plan:
             try:
                 s = load_scene(scene_path, r.overrides)
+                _warm_up(s, scene_path, r.overrides, device, warmed)
                 t0 = time.perf_counter()
                 res = lcewarp.run(s, device=device, write_files=False)
                 r.wall_time = time.perf_counter() - t0
@@ -144,6 +149,28 @@ def run_study(scene_path, knobs=KNOBS, device=None, out_dir="results", base_over
             r.error = trajectory_error(r.time, r.tip, r.twist, ref.time, ref.tip, ref.twist)
     _write_outputs(plan, scene, out, device)
     return plan
+
+
+def _warm_up(scene: Scene, scene_path, overrides: list, device, warmed: set) -> None:
+    """Run two steps of this setting on the coarsest voxel once per set of methods, untimed, so
+    that a run's wall time holds no one-time kernel compilation or module loading (which would
+    otherwise all land on the first run of a study and on the first run of each new method)."""
+    import lcewarp
+
+    sim = scene.simulation
+    key = (sim.model, sim.coupling, sim.preconditioner, sim.stiffness_precision, sim.light_transport)
+    if key in warmed:
+        return
+    warmed.add(key)
+    steps = [f"simulation.duration={2 * sim.dt}", f"output.frame_every={sim.dt}"]
+    coarse = [f"simulation.voxel={2 * sim.voxel}"] + [f"structures.{k}.voxel={2 * st.voxel}" for k, st in enumerate(scene.structures)
+                                                      if getattr(st, "voxel", None)]
+    for extra in (coarse, []):  # the coarse voxel may not fit a small structure: then the setting itself
+        try:
+            lcewarp.run(load_scene(scene_path, overrides + steps + extra), device=device, write_files=False)
+            return
+        except Exception:
+            continue
 
 
 def convergence_orders(runs: list[StudyRun], ladder: list) -> list[float]:
