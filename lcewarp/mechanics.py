@@ -11,8 +11,13 @@ The method is a truncated Newton-Krylov minimizer:
   forcing term; a direction of non-positive curvature (the Hessian can be indefinite under strong
   activation) stops PCG and the iterate so far, or the preconditioned gradient, is used;
 - a backtracking line search on the energy that rejects any trial with an inverted element
-  (J <= 0 at a Gauss point or a corner) or beyond the Gent limit (Armijo condition; the energy
-  never increases);
+  (J <= 0 at a Gauss point or a corner) or beyond the Gent limit (Armijo condition), with a
+  watchdog (Chamberlain et al. 1982): a full step that raises the energy is taken tentatively
+  and kept only if the next full step(s) end with sufficient decrease over the point it left,
+  else the solve goes back there and backtracks. Large rotations make the linearized step
+  stretch the material (on the peers' post the first full step raises the energy from 0 to
+  +313 pJ, the next one lands near the minimum): the watchdog keeps Newton's fast convergence
+  there, and the committed iterates still descend monotonically;
 - if no step length is accepted, a Levenberg shift is added to the Hessian and the step retried;
 - convergence when |P g| <= rtol |P g_load|, with g_load the gradient at the rest shape under the
   same activation and loads (the load that drives the deformation), so warm starts are judged by
@@ -46,7 +51,10 @@ class SolverOptions:
     cg_forcing_max: loosest relative PCG tolerance of a Newton step (Eisenstat-Walker forcing term
     between cg_forcing_min and this); cg_max_iter: PCG iteration cap per Newton step; armijo: sufficient
     decrease constant; max_halvings: line-search halvings before regularizing; max_regularizations:
-    Levenberg shifts (x10 each) before giving up; preconditioner: "multigrid" (geometric V-cycle,
+    Levenberg shifts (x10 each) before giving up; watchdog_steps, watchdog_tries: a full Newton step
+    without sufficient decrease may be followed by up to watchdog_steps more full steps, kept only
+    if they end with sufficient decrease over the point they left (else the solve returns there
+    and backtracks), at most watchdog_tries times per solve; preconditioner: "multigrid" (geometric V-cycle,
     lcewarp/multigrid.py) or "jacobi" (3x3 block Jacobi); stiffness_precision: storage of the
     stiffness blocks (and the multigrid's coarse operators), "float64" or "float32". float32 halves
     the memory traffic of every matrix product; energies, forces and the convergence test stay
@@ -61,6 +69,8 @@ class SolverOptions:
     armijo: float = 1e-4
     max_halvings: int = 30
     max_regularizations: int = 8
+    watchdog_steps: int = 2
+    watchdog_tries: int = 2
     preconditioner: str = "multigrid"  # "multigrid" (voxel meshes; else block Jacobi) | "jacobi"
     stiffness_precision: str = "float64"  # "float64" | "float32"
 
@@ -90,6 +100,8 @@ class SolveReport:
     negative_curvature: int = 0
     regularizations: int = 0
     started_from_guess: bool = False
+    watchdog_kept: int = 0  # tentative full-step sequences that ended lower and were kept
+    watchdog_restores: int = 0  # ... that did not, and went back to their saved point
     message: str = ""
 
     @property
@@ -107,6 +119,7 @@ class EquilibriumSolver:
         with wp.ScopedDevice(model.device):
             vec = lambda: wp.zeros(n, dtype=wp.vec3d)  # noqa: E731
             self.gradient, self.trial_gradient, self.trial = vec(), vec(), vec()
+            self._saved_positions, self._saved_gradient = vec(), vec()
             self.rhs, self.direction = vec(), vec()
             self.cg_r, self.cg_z, self.cg_p, self.cg_q = vec(), vec(), vec(), vec()
             self.element_energy = wp.zeros(e, dtype=wp.float64)
@@ -397,17 +410,36 @@ class EquilibriumSolver:
         self.shift.zero_()
         shift = 0.0
         forcing = opt.cg_forcing_max
+        watchdog = None  # while tentative full Newton steps run: the saved point's energy, slope, steps taken
+        watchdog_tries = 0
+
+        def restore_saved():
+            nonlocal energy, watchdog
+            wp.copy(x, self._saved_positions)
+            wp.copy(self.gradient, self._saved_gradient)
+            energy, watchdog = watchdog["energy"], None
+            report.watchdog_restores += 1
+
         for newton in range(opt.max_newton + 1):
             gnorm = math.sqrt(self.dot(self.gradient, self.gradient))
             report.residuals.append(gnorm)
-            report.energies.append(energy)
+            if watchdog is None:
+                report.energies.append(energy)
             if not math.isfinite(gnorm):
+                if watchdog is not None:
+                    restore_saved()
+                    continue
                 fail(f"non-finite force residual at Newton iteration {newton}")
             if gnorm <= tolerance:
-                report.converged = True
-                report.newton_iterations = newton
-                report.message = "converged"
-                return report
+                if watchdog is None or energy <= watchdog["energy"]:
+                    if watchdog is not None:
+                        report.energies.append(energy)
+                    report.converged = True
+                    report.newton_iterations = newton
+                    report.message = "converged"
+                    return report
+                restore_saved()  # a stationary point above the saved energy: not the minimum sought
+                continue
             if newton == opt.max_newton:
                 break
             self.assemble_hessian(x, tf)
@@ -422,7 +454,11 @@ class EquilibriumSolver:
                     # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
                     self._precondition(self.rhs, self.direction)
                     slope = self.dot(self.gradient, self.direction)
-                step = self._line_search(x, tf, energy, gnorm, slope)
+                if watchdog is not None:
+                    trial_energy, valid = self._trial(x, tf, 1.0)
+                    step = (1.0, trial_energy, True) if valid else None
+                    break
+                step = self._line_search(x, tf, energy, gnorm, slope, tentative=watchdog_tries < opt.watchdog_tries)
                 if step is not None:
                     break
                 # Regularize: H + shift I, shift growing from 1e-4 of the mean diagonal stiffness.
@@ -432,10 +468,29 @@ class EquilibriumSolver:
                 self._update_preconditioner()
             else:
                 fail(f"line search found no admissible step at Newton iteration {newton} (|g| = {gnorm:.3e} uN)")
-            alpha, energy = step
+            if step is None:  # the tentative full step inverted an element: back to the saved point
+                restore_saved()
+                continue
+            alpha, trial_energy, tentative = step
+            if tentative and watchdog is None:
+                # Full step without sufficient decrease (typical of a first step with large rotations:
+                # the linearized motion stretches the material): keep the point, take up to
+                # watchdog_steps full Newton steps, and come back here unless they end lower.
+                wp.copy(self._saved_positions, x)
+                wp.copy(self._saved_gradient, self.gradient)
+                watchdog = {"energy": energy, "slope": slope, "steps": 0}
+                watchdog_tries += 1
             report.step_lengths.append(alpha)
             wp.copy(x, self.trial)
             self.gradient, self.trial_gradient = self.trial_gradient, self.gradient
+            energy = trial_energy
+            if watchdog is not None:
+                watchdog["steps"] += 1
+                if energy <= watchdog["energy"] + opt.armijo * watchdog["slope"]:
+                    watchdog = None  # sufficient decrease over the saved point: keep going from here
+                    report.watchdog_kept += 1
+                elif watchdog["steps"] >= opt.watchdog_steps:
+                    restore_saved()
             if shift > 0.0:
                 shift *= 0.1 if shift > 1e-12 else 0.0
                 self.shift.fill_(shift)
@@ -465,25 +520,33 @@ class EquilibriumSolver:
         d = self.values.numpy()[self.model.diag_index.numpy()]
         return float(np.mean(np.abs(np.trace(d, axis1=1, axis2=2))) / 3.0)
 
-    def _line_search(self, x, tf, energy: float, gnorm: float, slope: float):
-        """Backtracking on the energy from step 1; returns (alpha, energy) or None.
+    def _trial(self, x, tf, alpha: float) -> tuple[float, bool]:
+        """self.trial = x + alpha direction; its (energy, valid), its gradient in self.trial_gradient."""
+        m = self.model
+        wp.launch(linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device)
+        return self.energy_gradient(self.trial, tf, self.trial_gradient)
+
+    def _line_search(self, x, tf, energy: float, gnorm: float, slope: float, tentative: bool = False):
+        """Backtracking on the energy from step 1; returns (alpha, energy, tentative) or None.
 
         Accepts Armijo decrease, or, when the predicted decrease is below the energy's round-off
         noise (near the solution), a trial that lowers the force residual without raising the
-        energy beyond that noise.
+        energy beyond that noise. With ``tentative``, an admissible full step without sufficient
+        decrease is returned as tentative (the caller's watchdog decides) instead of halved.
         """
-        m, opt = self.model, self.options
+        opt = self.options
         alpha = 1.0
         roundoff = max(1e-13 * abs(energy), self.energy_noise)
         for _ in range(opt.max_halvings):
-            wp.launch(linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device)
-            trial_energy, valid = self.energy_gradient(self.trial, tf, self.trial_gradient)
+            trial_energy, valid = self._trial(x, tf, alpha)
             if valid:
                 if trial_energy <= energy + opt.armijo * alpha * slope:
-                    return alpha, trial_energy
+                    return alpha, trial_energy, False
                 if trial_energy <= energy + roundoff and abs(alpha * slope) <= roundoff:
                     trial_g = math.sqrt(self.dot(self.trial_gradient, self.trial_gradient))
                     if trial_g < gnorm:
-                        return alpha, trial_energy
+                        return alpha, trial_energy, False
+                if tentative and alpha == 1.0:
+                    return alpha, trial_energy, True
             alpha *= 0.5
         return None

@@ -261,6 +261,25 @@ def _peer_model(device, n, locking_free):
     return Model(model.mesh, material, device=device, external_force=body_force_load(model.mesh, voxel, [b, 0, 0]))
 
 
+def test_watchdog_keeps_full_newton_steps_through_a_rotation_dominated_first_step(device):
+    """The peers' post from rest: the first full Newton step raises the energy (the linearized
+    bending stretches the near-incompressible material); the watchdog keeps it because the next
+    full step ends far lower, and Newton converges in about the peers' 5 iterations instead of
+    the 11 a monotone line search needs. Same answer; the committed iterates still descend."""
+    tips, newton = {}, {}
+    for tries in (2, 0):
+        model = _peer_model(device, 4, locking_free=False)
+        state, _, report = solve(model, options=SolverOptions(watchdog_tries=tries))
+        assert report.converged
+        energies = np.array(report.energies)
+        assert np.all(np.diff(energies) <= 1e-12 * np.abs(energies).max())
+        tips[tries], newton[tries] = tip_displacement(model, state)[0], report.newton_iterations
+        if tries:
+            assert report.watchdog_kept >= 1 and report.step_lengths[0] == 1.0
+    assert abs(tips[2] - PEER_N4_TIP) < 5e-4 and abs(tips[0] - PEER_N4_TIP) < 5e-4
+    assert newton[2] <= 7 and newton[2] < newton[0]
+
+
 @pytest.mark.parametrize("n,expected", [(4, PEER_N4_TIP), (10, PEER_N10_TIP)])
 def test_plain_integration_matches_peer_fe_codes(device, n, expected):
     model = _peer_model(device, n, locking_free=False)
