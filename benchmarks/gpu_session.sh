@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
-# The GPU runs behind the README's performance numbers, in stages that each fit one 10-minute
-# device call (warp, and the wheels each stage lists, already installed on PYTHONPATH):
-#   bash benchmarks/gpu_session.sh mechanics OUT    # bench_mechanics 1/16/100 (+400 multigrid), peers' problem n = 10/20/40
-#   bash benchmarks/gpu_session.sh peers OUT PEERS  # refinement test on CUDA, torch-fem and warp.fem on CUDA (PEERS: ../shared/peers)
-#   bash benchmarks/gpu_session.sh arrays OUT       # bench_arrays 1/16/100/400, bench_light 1/16/400
-#   bash benchmarks/gpu_session.sh profile OUT      # bench_mechanics 1/16/100 (float64, float32 stiffness), V-cycle profile 1/100
-#   bash benchmarks/gpu_session.sh mech400 OUT      # bench_mechanics 400 posts, multigrid, float64 and float32 stiffness
-#   bash benchmarks/gpu_session.sh showcase OUT     # 400-post showcase (6 um, 120 s lit + 120 s dark), 16-post string study
-# Each writes its tables to OUT/<stage>.txt.
+# The GPU runs behind the README's performance numbers, in stages that fit 10-minute device calls
+# (warp, and the wheels a stage lists, already installed on PYTHONPATH):
+#   bash benchmarks/gpu_session.sh mechanics OUT     # bench_mechanics 1/16/100 multigrid (float64, float32 stiffness), 1 post Jacobi
+#   bash benchmarks/gpu_session.sh mech400 OUT       # bench_mechanics 400 posts, multigrid, float64 and float32 stiffness
+#   bash benchmarks/gpu_session.sh peers OUT PEERS   # the peers' post on CUDA: lcewarp, torch-fem, warp.fem (PEERS: ../shared/peers)
+#   bash benchmarks/gpu_session.sh refinement OUT    # the slow refinement test on CUDA
+#   bash benchmarks/gpu_session.sh profile OUT       # V-cycle kernel profile, 1 and 100 posts
+#   bash benchmarks/gpu_session.sh arrays OUT        # bench_arrays 1/16/100/400 posts (light / chemistry / mechanics split)
+#   bash benchmarks/gpu_session.sh light OUT         # bench_light 1/16/400 posts, march and recursion
+#   bash benchmarks/gpu_session.sh showcase OUT      # 400-post showcase (6 um, 120 s lit + 120 s dark), pictures to OUT
+#   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
+# Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
 stage=$1; out=$2
 log="$out/$stage.txt"
@@ -15,26 +18,28 @@ run() { echo "### $*" | tee -a "$log"; timeout "$T" "$@" 2>&1 | grep -v "^Module
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$log"
 case $stage in
 mechanics)
-  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100
-  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid
-  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  T=90 run python3 benchmarks/bench_peers.py --device cuda --n 40 --repeats 1 --preconditioners multigrid
-  ;;
-peers)
-  peers=$3
-  T=240 run python3 -m pytest -q -p no:cacheprovider -m slow tests/test_mechanics.py -k "refinement and cuda"
-  PYTHONPATH="$peers/gpu-stubs:$PYTHONPATH" T=120 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
-  T=200 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
-  ;;
-profile)
-  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100 --precisions float64,float32
-  T=120 run python3 benchmarks/profile_multigrid.py --device cuda --posts 1 100
+  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100 --preconditioners multigrid --precisions float64,float32
+  T=60 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 --preconditioners jacobi
   ;;
 mech400)
   T=450 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid --precisions float64,float32
   ;;
+peers)
+  peers=$3
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  PYTHONPATH="$peers/gpu-stubs:$PYTHONPATH" T=90 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
+  T=120 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  ;;
+refinement)
+  T=240 run python3 -m pytest -q -p no:cacheprovider -m slow tests/test_mechanics.py -k "refinement and cuda"
+  ;;
+profile)
+  T=60 run python3 benchmarks/profile_multigrid.py --device cuda --posts 1 100
+  ;;
 arrays)
-  T=420 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2
+  T=300 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2
+  ;;
+light)
   T=120 run python3 benchmarks/bench_light.py --device cuda --posts 1 16 400
   ;;
 showcase)
@@ -57,8 +62,10 @@ for usd in run_dir.glob("*.usd*"):
     print(usd.name, usd.stat().st_size // 2**20, "MiB", "time codes", st.GetStartTimeCode(), st.GetEndTimeCode(),
           "prims", sum(1 for _ in st.Traverse()))
 PY
+  ;;
+study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
-    --knobs voxel,dt,coupling,preconditioner --out "$out/study16"
+    --knobs voxel,dt,coupling,preconditioner,precision --out "$out/study16"
   ;;
 esac
 # The kernel cache, so that the next fresh machine can skip compiling (carry it back in .device/kcache).
