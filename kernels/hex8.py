@@ -163,6 +163,42 @@ def element_energy_gradient(
 
 
 @wp.kernel(enable_backward=False)
+def element_dilatation(
+    rest: wp.array(dtype=wp.vec3d),
+    pos: wp.array(dtype=wp.vec3d),
+    hexes: wp.array2d(dtype=wp.int32),
+    mat: MaterialParams,
+    volume_gradient: wp.array2d(dtype=wp.vec3d),
+    volumetric: wp.array(dtype=wp.vec2d),
+):
+    """Mean-dilatation terms of element e, once per element for the 8 row threads of
+    element_hessian: volume_gradient[e, b] = d v_e / d x_b (um^2) and volumetric[e] =
+    (U'(v/V0), U''(v/V0) / V0) (MPa, MPa/um^3)."""
+    e = wp.tid()
+    X = load_nodes(rest, hexes, e)
+    x = load_nodes(pos, hexes, e)
+    Gv = mat83d()
+    V0 = ZERO
+    v = ZERO
+    for g in range(8):
+        xi = gauss_point(g)
+        J0 = reference_jacobian(X, xi)
+        detJ0 = wp.determinant(J0)
+        J0inv = wp.inverse(J0)
+        Jt = wp.transpose(J0inv)
+        F = reference_jacobian(x, xi) @ J0inv
+        cofF = cofactor(F)
+        V0 += detJ0
+        v += detJ0 * wp.determinant(F)
+        for b in range(8):
+            Gv[b] = Gv[b] + detJ0 * (cofF @ (Jt @ shape_grad_ref(b, xi)))
+    for b in range(8):
+        volume_gradient[e, b] = Gv[b]
+    vol = volumetric_energy(v / V0, mat)
+    volumetric[e] = wp.vec2d(vol[1], vol[2] / V0)
+
+
+@wp.kernel(enable_backward=False)
 def element_hessian(
     rest: wp.array(dtype=wp.vec3d),
     pos: wp.array(dtype=wp.vec3d),
@@ -171,6 +207,8 @@ def element_hessian(
     trans: wp.array(dtype=wp.float64),
     mat: MaterialParams,
     element_blocks: wp.array2d(dtype=wp.int32),
+    volume_gradient: wp.array2d(dtype=wp.vec3d),
+    volumetric: wp.array(dtype=wp.vec2d),
     values: wp.array(dtype=Any),
 ):
     """Add the stiffness blocks d^2 Pi_e / dx_a dx_b (uN/um) of row a of element e to the block
@@ -178,6 +216,7 @@ def element_hessian(
 
     One thread per (element, local row a); it computes blocks b >= a and also writes their
     transposes, so each element's 8x8 block matrix is written exactly once and stays symmetric.
+    With mean dilatation, volume_gradient and volumetric come from element_dilatation (else unused).
     element_blocks[e, 8 a + b] is the block index of (node a, node b) of element e.
     """
     tid = wp.tid()
@@ -188,29 +227,12 @@ def element_hessian(
     nt = load_scalars(trans, hexes, e)
     Q = nematic_tensor(director[e])
 
-    # Pass 1: mean dilatation and its gradient vectors Gv[b] = d v_e / d x_b.
-    Gv = mat83d()
-    V0 = ZERO
-    v = ZERO
-    if mat.mean_dilatation != 0:
-        for g in range(8):
-            xi = gauss_point(g)
-            J0 = reference_jacobian(X, xi)
-            detJ0 = wp.determinant(J0)
-            J0inv = wp.inverse(J0)
-            Jt = wp.transpose(J0inv)
-            F = reference_jacobian(x, xi) @ J0inv
-            cofF = cofactor(F)
-            V0 += detJ0
-            v += detJ0 * wp.determinant(F)
-            for b in range(8):
-                Gv[b] = Gv[b] + detJ0 * (cofF @ (Jt @ shape_grad_ref(b, xi)))
     U1 = ZERO
-    U2 = ZERO
+    U2V0 = ZERO
     if mat.mean_dilatation != 0:
-        vol = volumetric_energy(v / V0, mat)
-        U1 = vol[1]
-        U2 = vol[2]
+        u = volumetric[e]
+        U1 = u[0]
+        U2V0 = u[1]
 
     acc = mat243d()
     for g in range(8):
@@ -260,7 +282,7 @@ def element_hessian(
                 for j in range(3):
                     blk[i, j] = acc[3 * b + i, j]
             if mat.mean_dilatation != 0:
-                blk += (U2 / V0) * wp.outer(Gv[a], Gv[b])
+                blk += U2V0 * wp.outer(volume_gradient[e, a], volume_gradient[e, b])
             stored = type(values[0])(blk)
             wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
             if b > a:

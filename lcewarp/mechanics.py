@@ -137,6 +137,11 @@ class EquilibriumSolver:
             self.energy_sum = scalar()
         # Per-solver copy of the kernel constants: the thermal order scale changes with temperature.
         self.material_params = model.material.kernel_params()
+        # Mean-dilatation terms per element, computed once per assembly for the stiffness kernel.
+        mean_dilatation = self.material_params.mean_dilatation != 0
+        with wp.ScopedDevice(model.device):
+            self.volume_gradient = wp.zeros((e if mean_dilatation else 1, 8), dtype=wp.vec3d)
+            self.volumetric = wp.zeros(e if mean_dilatation else 1, dtype=wp.vec2d)
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graphs = {}
         self._multigrid = None
@@ -198,10 +203,15 @@ class EquilibriumSolver:
         """Stiffness blocks at ``positions`` into ``self.values`` (nothing else)."""
         m = self.model
         self.values.zero_()
+        if self.material_params.mean_dilatation != 0:
+            wp.launch(hex8.element_dilatation, dim=m.element_count,
+                      inputs=[m.rest_positions, positions, m.hexes, self.material_params],
+                      outputs=[self.volume_gradient, self.volumetric], device=m.device)
         wp.launch(
             hex8.element_hessian,
             dim=m.element_count * 8,
-            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, m.element_blocks],
+            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, m.element_blocks,
+                    self.volume_gradient, self.volumetric],
             outputs=[self.values],
             device=m.device,
         )
