@@ -43,3 +43,37 @@ def test_study_ladders_converge_and_write_their_table(tmp_path):
     assert {row["knob"] for row in rows} == {"dt", "coupling"}  # "combined" needs two numeric knobs
     assert all(row["device"] == "CPU" for row in rows)
     assert (tmp_path / "tiny_study.png").stat().st_size > 10_000
+
+
+def test_each_set_of_methods_is_warmed_up_once_before_it_is_timed(tmp_path, monkeypatch):
+    """Compilation and module loading must not land on the first timed run: every set of methods
+    runs two untimed steps first (on a coarser voxel), once, before its first timed run."""
+    import lcewarp
+    from lcewarp.scene import load_scene, scene_to_toml
+
+    scene = {
+        "simulation": {"name": "tiny", "duration": 8.0, "dt": 2.0, "voxel": 6.0, "device": "cpu"},
+        "structures": [{"type": "post", "size": 12.0, "height": 36.0}],
+        "lights": [{"direction": [-1.0, 0.0, -0.3], "intensity": 300.0}],
+        "output": {"frame_every": 4.0},
+    }
+    path = tmp_path / "tiny.toml"
+    path.write_text(scene_to_toml(load_scene(scene)))
+    calls = []
+    real_run = lcewarp.run
+
+    def recording_run(s, **kwargs):
+        calls.append((s.simulation.duration, s.simulation.voxel, s.simulation.stiffness_precision))
+        return real_run(s, **kwargs)
+
+    monkeypatch.setattr(lcewarp, "run", recording_run)
+    run_study(path, ["dt", "precision"], "cpu", tmp_path, progress=False)
+    warm = [k for k, c in enumerate(calls) if c[1] == 12.0]  # on the coarse voxel
+    timed = [k for k, c in enumerate(calls) if c[1] == 6.0]
+    assert len(warm) + len(timed) == len(calls) and len(timed) == 5 + 2
+    # one warm-up per set of methods (float64: the dt ladder and precision float64; float32), each before its first timed run
+    assert sorted(calls[k][2] for k in warm) == ["float32", "float64"]
+    for k in warm:
+        assert k + 1 in timed and calls[k + 1][2] == calls[k][2]
+        assert not any(calls[j][2] == calls[k][2] for j in timed if j < k)
+        assert calls[k][0] == 2 * (8.0 if calls[k][2] == "float64" else 2.0)  # two steps of that setting's dt
