@@ -31,6 +31,9 @@ def _run(args) -> int:
         print(f"  methods: light transport {sim.light_transport}, coupling {sim.coupling}, "
               f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}")
     log = result.log
+    if log is not None and log.mechanics_solves:
+        print(f"  mechanics: {log.mechanics_solves} equilibrium solves, {log.newton_iterations} Newton / "
+              f"{log.cg_iterations} PCG iterations, {log.extrapolated_starts} started from the extrapolated shape")
     if log is not None and log.subdivisions:
         print(f"  {len(log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")
     if log is not None and log.step_warnings:
