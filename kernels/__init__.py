@@ -7,7 +7,7 @@ kernel cache (under the home directory) is reused across runs and CI clones:
 - ``hyperelastic``: the LCE free-energy density (bulk ln^2 J, Gent, nematic coupling) and its
   invariant derivatives, as pure ``@wp.func``.
 - ``hex8``: element loops: energy, forces (gradient), stiffness (Hessian) assembly, validity.
-- ``linalg``: block-sparse (3x3 BSR) matrix-vector product, block-Jacobi preconditioner and the
+- ``linalg``: block-sparse (3x3 blocks, stored slot-major) matrix-vector product, block-Jacobi preconditioner and the
   device-side pieces of the preconditioned conjugate-gradient solve.
 
 Units: micrometres, seconds, MPa (forces in uN, energies in pJ).
