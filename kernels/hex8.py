@@ -49,6 +49,16 @@ def reference_jacobian(X: mat83d, xi: wp.vec3d) -> wp.mat33d:
 
 
 @wp.func
+def gauss_kinematics(X: mat83d, x: mat83d, xi: wp.vec3d):
+    """At reference point xi of an element with rest corners X and current corners x: det J0
+    (rest volume per reference volume), J0^-T (maps reference shape gradients to rest ones) and
+    the deformation gradient F = (dx/dxi) J0^-1."""
+    J0 = reference_jacobian(X, xi)
+    J0inv = wp.inverse(J0)
+    return wp.determinant(J0), wp.transpose(J0inv), reference_jacobian(x, xi) @ J0inv
+
+
+@wp.func
 def load_nodes(field: wp.array(dtype=wp.vec3d), hexes: wp.array2d(dtype=wp.int32), e: int) -> mat83d:
     out = mat83d()
     for a in range(8):
@@ -129,10 +139,7 @@ def element_energy_gradient(
     f = mat83d()
     for g in range(8):
         xi = gauss_point(g)
-        J0 = reference_jacobian(X, xi)
-        detJ0 = wp.determinant(J0)
-        J0inv = wp.inverse(J0)
-        F = reference_jacobian(x, xi) @ J0inv
+        detJ0, Jt, F = gauss_kinematics(X, x, xi)
         J = wp.determinant(F)
         I1 = wp.ddot(F, F)
         a_nem = mat.nematic * (ONE - mat.order_scale * interpolate(nt, xi))
@@ -148,7 +155,6 @@ def element_energy_gradient(
             d = isochoric_derivatives(I1, J, mat)
             # First Piola-Kirchhoff stress, MPa.
             P = TWO * d[0] * F + (d[1] + psiJ_vol) * cofactor(F) + a_nem * FQ
-            Jt = wp.transpose(J0inv)
             for a in range(8):
                 f[a] = f[a] + detJ0 * (P @ (Jt @ shape_grad_ref(a, xi)))
 
@@ -182,11 +188,7 @@ def element_dilatation(
     v = ZERO
     for g in range(8):
         xi = gauss_point(g)
-        J0 = reference_jacobian(X, xi)
-        detJ0 = wp.determinant(J0)
-        J0inv = wp.inverse(J0)
-        Jt = wp.transpose(J0inv)
-        F = reference_jacobian(x, xi) @ J0inv
+        detJ0, Jt, F = gauss_kinematics(X, x, xi)
         cofF = cofactor(F)
         V0 += detJ0
         v += detJ0 * wp.determinant(F)
@@ -237,11 +239,7 @@ def element_hessian(
     acc = mat243d()
     for g in range(8):
         xi = gauss_point(g)
-        J0 = reference_jacobian(X, xi)
-        detJ0 = wp.determinant(J0)
-        J0inv = wp.inverse(J0)
-        Jt = wp.transpose(J0inv)
-        F = reference_jacobian(x, xi) @ J0inv
+        detJ0, Jt, F = gauss_kinematics(X, x, xi)
         J = wp.determinant(F)
         cofF = cofactor(F)
         I1 = wp.ddot(F, F)
