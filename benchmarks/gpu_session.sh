@@ -43,7 +43,8 @@ light)
   T=120 run python3 benchmarks/bench_light.py --device cuda --posts 1 16 400
   ;;
 showcase)
-  T=300 run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda \
+  # --resume: a call cut short by its limit leaves a valid file; the next call continues it.
+  T=${SHOWCASE_T:-420} run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
     --set simulation.voxel=6.0 --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' \
     --set output.dir=\"$HOME/showcase\" --set output.xdmf=false --set output.frame_every=8.0
   T=120 run python3 - "$out" <<'PY'
@@ -56,7 +57,10 @@ for png in run_dir.glob("*_trajectory.png"):
     (out / png.name).write_bytes(png.read_bytes())
 plot_snapshot(h5, 120.0, out / "showcase_snapshot_120s.png")
 plot_pattern(h5, [0.0, 40.0, 120.0, 240.0], out / "showcase_pattern.png")
-from pxr import Usd
+try:
+    from pxr import Usd
+except ImportError:
+    sys.exit("usd-core not installed here: no USD statistics")
 for usd in run_dir.glob("*.usd*"):
     st = Usd.Stage.Open(str(usd))
     print(usd.name, usd.stat().st_size // 2**20, "MiB", "time codes", st.GetStartTimeCode(), st.GetEndTimeCode(),
