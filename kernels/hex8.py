@@ -256,22 +256,26 @@ def element_hessian(
         gA = Jt @ shape_grad_ref(a, xi)
         pA = TWO * (F @ gA)
         qA = cofF @ gA
-        QgA = Q @ gA
+        # Block (a, b) = d2 pA(x)pB + d3 (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + identity and skew
+        # parts (p = 2 F g, q = cof F g); the row-a factors are gathered (and scaled by det J0) once
+        # so each block b costs two outer products, one dot and one cross.
+        uA = (TWO * detJ0) * (d[2] * pA + d[3] * qA)  # times F gB = pB / 2
+        vA = detJ0 * (d[3] * pA + psi_JJ * qA)
+        hA = detJ0 * (TWO * d[0] * gA + a_nem * (Q @ gA))
+        Fs = (detJ0 * psi_J) * F
         for b in range(8):
             if b >= a:
                 gB = Jt @ shape_grad_ref(b, xi)
-                pB = TWO * (F @ gB)
                 qB = cofF @ gB
                 blk = (
-                    d[2] * wp.outer(pA, pB)
-                    + d[3] * (wp.outer(pA, qB) + wp.outer(qA, pB))
-                    + psi_JJ * wp.outer(qA, qB)
-                    + (TWO * d[0] * wp.dot(gA, gB) + a_nem * wp.dot(QgA, gB)) * wp.identity(n=3, dtype=wp.float64)
-                    - psi_J * wp.skew(F @ wp.cross(gA, gB))
+                    wp.outer(uA, F @ gB)
+                    + wp.outer(vA, qB)
+                    + wp.dot(hA, gB) * wp.identity(n=3, dtype=wp.float64)
+                    - wp.skew(Fs @ wp.cross(gA, gB))
                 )
                 for i in range(3):
                     for j in range(3):
-                        acc[3 * b + i, j] += detJ0 * blk[i, j]
+                        acc[3 * b + i, j] += blk[i, j]
 
     for b in range(8):
         if b >= a:
