@@ -38,6 +38,7 @@ profile)
   ;;
 arrays)
   T=300 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2
+  T=150 run python3 benchmarks/bench_arrays.py --device cuda --posts 400 --steps 3 --warmup 2 --rtol 1e-4
   ;;
 light)
   T=120 run python3 benchmarks/bench_light.py --device cuda --posts 1 16 400
