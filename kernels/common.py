@@ -17,7 +17,6 @@ vec3d = wp.vec3d
 mat33d = wp.mat33d
 vec8d = wp.types.vector(8, wp.float64)
 mat83d = wp.types.matrix((8, 3), wp.float64)
-mat243d = wp.types.matrix((24, 3), wp.float64)
 
 ZERO = wp.constant(wp.float64(0.0))
 ONE = wp.constant(wp.float64(1.0))

@@ -31,7 +31,6 @@ from .common import (
     gauss_point,
     hex_corner_sign,
     mat83d,
-    mat243d,
     shape_grad_ref,
     shape_value,
     vec8d,
@@ -168,127 +167,133 @@ def element_energy_gradient(
             wp.atomic_add(gradient, hexes[e, a], f[a])
 
 
-@wp.kernel(enable_backward=False)
-def element_dilatation(
-    rest: wp.array(dtype=wp.vec3d),
-    pos: wp.array(dtype=wp.vec3d),
-    hexes: wp.array2d(dtype=wp.int32),
-    mat: MaterialParams,
-    volume_gradient: wp.array2d(dtype=wp.vec3d),
-    volumetric: wp.array(dtype=wp.vec2d),
-):
-    """Mean-dilatation terms of element e, once per element for the 8 row threads of
-    element_hessian: volume_gradient[e, b] = d v_e / d x_b (um^2) and volumetric[e] =
-    (U'(v/V0), U''(v/V0) / V0) (MPa, MPa/um^3)."""
-    e = wp.tid()
-    X = load_nodes(rest, hexes, e)
-    x = load_nodes(pos, hexes, e)
-    Gv = mat83d()
-    V0 = ZERO
-    v = ZERO
-    for g in range(8):
-        xi = gauss_point(g)
-        detJ0, Jt, F = gauss_kinematics(X, x, xi)
-        cofF = cofactor(F)
-        V0 += detJ0
-        v += detJ0 * wp.determinant(F)
-        for b in range(8):
-            Gv[b] = Gv[b] + detJ0 * (cofF @ (Jt @ shape_grad_ref(b, xi)))
-    for b in range(8):
-        volume_gradient[e, b] = Gv[b]
-    vol = volumetric_energy(v / V0, mat)
-    volumetric[e] = wp.vec2d(vol[1], vol[2] / V0)
+@wp.struct
+class GaussPointTerms:
+    """Stiffness factors at one Gauss point of one element, from gauss_point_terms for element_stiffness."""
+
+    shape_map: wp.mat33d  # J0^-T (1/um per unit reference coordinate): reference -> rest shape gradients
+    F: wp.mat33d  # deformation gradient
+    cof: wp.mat33d  # cof F = J F^-T
+    # det J0 * (psi_11, psi_1J, psi_JJ, 2 psi_1, a_nem, psi_J) in MPa um^3, det J0 (um^3), J. With mean
+    # dilatation psi_J and psi_JJ are the isochoric parts (U acts on the element's mean dilatation).
+    weights: vec8d
+
+
+@wp.func
+def upper_pair(pair: int) -> wp.vec2i:
+    """Node pair (a, b), a <= b, number `pair` (0..35) of a hex's 8 x 8 upper triangle, row by row.
+    (Counted out rather than read from a table: a table indexed at run time would live in local
+    memory on the GPU.)"""
+    a = int(0)
+    r = pair
+    while r >= 8 - a:
+        r -= 8 - a
+        a += 1
+    return wp.vec2i(a, a + r)
 
 
 @wp.kernel(enable_backward=False)
-def element_hessian(
+def gauss_point_terms(
     rest: wp.array(dtype=wp.vec3d),
     pos: wp.array(dtype=wp.vec3d),
     hexes: wp.array2d(dtype=wp.int32),
-    director: wp.array(dtype=wp.vec3d),
     trans: wp.array(dtype=wp.float64),
     mat: MaterialParams,
-    element_blocks: wp.array2d(dtype=wp.int32),
-    volume_gradient: wp.array2d(dtype=wp.vec3d),
-    volumetric: wp.array(dtype=wp.vec2d),
-    values: wp.array(dtype=Any),
+    terms: wp.array2d(dtype=GaussPointTerms),
 ):
-    """Add the stiffness blocks d^2 Pi_e / dx_a dx_b (uN/um) of row a of element e to the block
-    values (mat33d, or mat33f for float32 storage: computed in float64, rounded once per element).
-
-    One thread per (element, local row a); it computes blocks b >= a and also writes their
-    transposes, so each element's 8x8 block matrix is written exactly once and stays symmetric.
-    With mean dilatation, volume_gradient and volumetric come from element_dilatation (else unused).
-    element_blocks[e, 8 a + b] is the block index of (node a, node b) of element e.
-    """
+    """terms[e, g]: the kinematics and energy derivatives at Gauss point g of element e, computed
+    once here so that the 36 block threads of element_stiffness only read them."""
     tid = wp.tid()
     e = tid // 8
-    a = tid - 8 * e
+    g = tid - 8 * e
     X = load_nodes(rest, hexes, e)
     x = load_nodes(pos, hexes, e)
-    nt = load_scalars(trans, hexes, e)
-    Q = nematic_tensor(director[e])
+    xi = gauss_point(g)
+    detJ0, Jt, F = gauss_kinematics(X, x, xi)
+    J = wp.determinant(F)
+    d = isochoric_derivatives(wp.ddot(F, F), J, mat)
+    psi_J = d[1]
+    psi_JJ = d[4]
+    if mat.mean_dilatation == 0:
+        vol_g = volumetric_energy(J, mat)
+        psi_J += vol_g[1]
+        psi_JJ += vol_g[2]
+    a_nem = mat.nematic * (ONE - mat.order_scale * interpolate(load_scalars(trans, hexes, e), xi))
+    t = GaussPointTerms()
+    t.shape_map = Jt
+    t.F = F
+    t.cof = cofactor(F)
+    t.weights = vec8d(detJ0 * d[2], detJ0 * d[3], detJ0 * psi_JJ, detJ0 * TWO * d[0], detJ0 * a_nem, detJ0 * psi_J, detJ0, J)
+    terms[e, g] = t
+
+
+@wp.kernel(enable_backward=False)
+def element_stiffness(
+    director: wp.array(dtype=wp.vec3d),
+    mat: MaterialParams,
+    terms: wp.array2d(dtype=GaussPointTerms),
+    element_blocks: wp.array2d(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+):
+    """Add the stiffness block d^2 Pi_e / dx_a dx_b (uN/um) of node pair (a, b), a <= b, of element
+    e, and its transpose, to the block values (mat33d, or mat33f for float32 storage: computed in
+    float64, rounded once per element). One thread per (element, pair), from terms (gauss_point_terms).
+
+    Per Gauss point, with p = 2 F G, q = cof F G (the derivatives of I1 and J):
+    psi_11 pA(x)pB + psi_1J (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + (2 psi_1 GA.GB + a_nem GA.Q GB) I
+    - psi_J skew(F (GA x GB)). With mean dilatation, U'(Jbar) joins psi_J and the element adds
+    U''(Jbar) / V0 (dv/dx_a)(x)(dv/dx_b). element_blocks[e, 8 a + b] is the block index of (a, b).
+    """
+    tid = wp.tid()
+    e = tid // 36
+    pair = tid - 36 * e
+    ab = upper_pair(pair)
+    a = ab[0]
+    b = ab[1]
+    n = director[e]  # Q = 3/2 n(x)n - I/2: GA.Q GB = 3/2 (n.GA)(n.GB) - GA.GB/2
 
     U1 = ZERO
     U2V0 = ZERO
     if mat.mean_dilatation != 0:
-        u = volumetric[e]
-        U1 = u[0]
-        U2V0 = u[1]
+        V0 = ZERO
+        v = ZERO
+        for g in range(8):
+            w = terms[e, g].weights
+            V0 += w[6]
+            v += w[6] * w[7]
+        vol = volumetric_energy(v / V0, mat)
+        U1 = vol[1]
+        U2V0 = vol[2] / V0
 
-    acc = mat243d()
+    blk = wp.mat33d()
+    GvA = wp.vec3d()
+    GvB = wp.vec3d()
     for g in range(8):
+        t = terms[e, g]
+        w = t.weights
         xi = gauss_point(g)
-        detJ0, Jt, F = gauss_kinematics(X, x, xi)
-        J = wp.determinant(F)
-        cofF = cofactor(F)
-        I1 = wp.ddot(F, F)
-        d = isochoric_derivatives(I1, J, mat)
-        psi_J = d[1]
-        psi_JJ = d[4]
-        if mat.mean_dilatation != 0:
-            psi_J += U1
-        else:
-            vol_g = volumetric_energy(J, mat)
-            psi_J += vol_g[1]
-            psi_JJ += vol_g[2]
-        a_nem = mat.nematic * (ONE - mat.order_scale * interpolate(nt, xi))
-        gA = Jt @ shape_grad_ref(a, xi)
-        pA = TWO * (F @ gA)
-        qA = cofF @ gA
-        # Block (a, b) = d2 pA(x)pB + d3 (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + identity and skew
-        # parts (p = 2 F g, q = cof F g); the row-a factors are gathered (and scaled by det J0) once
-        # so each block b costs two outer products, one dot and one cross.
-        uA = (TWO * detJ0) * (d[2] * pA + d[3] * qA)  # times F gB = pB / 2
-        vA = detJ0 * (d[3] * pA + psi_JJ * qA)
-        hA = detJ0 * (TWO * d[0] * gA + a_nem * (Q @ gA))
-        Fs = (detJ0 * psi_J) * F
-        for b in range(8):
-            if b >= a:
-                gB = Jt @ shape_grad_ref(b, xi)
-                qB = cofF @ gB
-                blk = (
-                    wp.outer(uA, F @ gB)
-                    + wp.outer(vA, qB)
-                    + wp.dot(hA, gB) * wp.identity(n=3, dtype=wp.float64)
-                    - wp.skew(Fs @ wp.cross(gA, gB))
-                )
-                for i in range(3):
-                    for j in range(3):
-                        acc[3 * b + i, j] += blk[i, j]
-
-    for b in range(8):
-        if b >= a:
-            blk = wp.mat33d()
-            for i in range(3):
-                for j in range(3):
-                    blk[i, j] = acc[3 * b + i, j]
-            if mat.mean_dilatation != 0:
-                blk += U2V0 * wp.outer(volume_gradient[e, a], volume_gradient[e, b])
-            stored = type(values[0])(blk)
-            wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
-            if b > a:
-                wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
+        gA = t.shape_map @ shape_grad_ref(a, xi)
+        gB = t.shape_map @ shape_grad_ref(b, xi)
+        fA = t.F @ gA
+        fB = t.F @ gB
+        qA = t.cof @ gA
+        qB = t.cof @ gB
+        gAgB = wp.dot(gA, gB)
+        identity_part = w[3] * gAgB + w[4] * (wp.float64(1.5) * wp.dot(n, gA) * wp.dot(n, gB) - HALF * gAgB)
+        blk += (
+            wp.outer(wp.float64(4.0) * w[0] * fA + TWO * w[1] * qA, fB)
+            + wp.outer(TWO * w[1] * fA + w[2] * qA, qB)
+            + identity_part * wp.identity(n=3, dtype=wp.float64)
+            - (w[5] + w[6] * U1) * wp.skew(t.F @ wp.cross(gA, gB))
+        )
+        GvA += w[6] * qA
+        GvB += w[6] * qB
+    if mat.mean_dilatation != 0:
+        blk += U2V0 * wp.outer(GvA, GvB)
+    stored = type(values[0])(blk)
+    wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
+    if b > a:
+        wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
 
 
 @wp.kernel(enable_backward=False)

@@ -137,11 +137,9 @@ class EquilibriumSolver:
             self.energy_sum = scalar()
         # Per-solver copy of the kernel constants: the thermal order scale changes with temperature.
         self.material_params = model.material.kernel_params()
-        # Mean-dilatation terms per element, computed once per assembly for the stiffness kernel.
-        mean_dilatation = self.material_params.mean_dilatation != 0
-        with wp.ScopedDevice(model.device):
-            self.volume_gradient = wp.zeros((e if mean_dilatation else 1, 8), dtype=wp.vec3d)
-            self.volumetric = wp.zeros(e if mean_dilatation else 1, dtype=wp.vec2d)
+        # Kinematics and energy derivatives per Gauss point, computed once per assembly for the
+        # stiffness kernel's 36 node-pair threads per element.
+        self.gauss_terms = wp.zeros((e, 8), dtype=hex8.GaussPointTerms, device=model.device)
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graphs = {}
         self._multigrid = None
@@ -203,18 +201,12 @@ class EquilibriumSolver:
         """Stiffness blocks at ``positions`` into ``self.values`` (nothing else)."""
         m = self.model
         self.values.zero_()
-        if self.material_params.mean_dilatation != 0:
-            wp.launch(hex8.element_dilatation, dim=m.element_count,
-                      inputs=[m.rest_positions, positions, m.hexes, self.material_params],
-                      outputs=[self.volume_gradient, self.volumetric], device=m.device)
-        wp.launch(
-            hex8.element_hessian,
-            dim=m.element_count * 8,
-            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, m.element_blocks,
-                    self.volume_gradient, self.volumetric],
-            outputs=[self.values],
-            device=m.device,
-        )
+        wp.launch(hex8.gauss_point_terms, dim=m.element_count * 8,
+                  inputs=[m.rest_positions, positions, m.hexes, trans_fraction, self.material_params],
+                  outputs=[self.gauss_terms], device=m.device)
+        wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
+                  inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
+                  outputs=[self.values], device=m.device)
 
     def assemble_hessian(self, positions, trans_fraction) -> None:
         """Stiffness blocks at ``positions`` into ``self.values``, the multigrid's coarse operators
