@@ -9,6 +9,7 @@
 #   bash benchmarks/gpu_session.sh arrays OUT        # bench_arrays 1/16/100/400 posts (light / chemistry / mechanics split)
 #   bash benchmarks/gpu_session.sh light OUT         # bench_light 1/16/400 posts, march and recursion
 #   bash benchmarks/gpu_session.sh showcase OUT      # 400-post showcase (6 um, 120 s lit + 120 s dark), pictures to OUT
+#   bash benchmarks/gpu_session.sh target OUT        # the same at 3 um, dt = 1 s, no USD: issue 5's 5-minute target
 #   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
@@ -48,25 +49,15 @@ showcase)
   T=${SHOWCASE_T:-420} run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
     --set simulation.voxel=6.0 --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' \
     --set output.dir=\"$HOME/showcase\" --set output.xdmf=false --set output.frame_every=8.0
-  T=120 run python3 - "$out" <<'PY'
-import sys, pathlib
-from lcewarp.record.plots import plot_pattern, plot_snapshot
-out = pathlib.Path(sys.argv[1])
-run_dir = pathlib.Path.home() / "showcase"
-h5 = next(run_dir.glob("*.h5"))
-for png in run_dir.glob("*_trajectory.png"):
-    (out / png.name).write_bytes(png.read_bytes())
-plot_snapshot(h5, 120.0, out / "showcase_snapshot_120s.png")
-plot_pattern(h5, [0.0, 40.0, 120.0, 240.0], out / "showcase_pattern.png")
-try:
-    from pxr import Usd
-except ImportError:
-    sys.exit("usd-core not installed here: no USD statistics")
-for usd in run_dir.glob("*.usd*"):
-    st = Usd.Stage.Open(str(usd))
-    print(usd.name, usd.stat().st_size // 2**20, "MiB", "time codes", st.GetStartTimeCode(), st.GetEndTimeCode(),
-          "prims", sum(1 for _ in st.Traverse()))
-PY
+  T=120 run python3 benchmarks/showcase_pictures.py "$HOME/showcase" "$out"
+  ;;
+target)
+  # Issue 5's target: the 400-post array at 3 um, 120 s lit + 120 s dark at dt = 1 s (< 5 min on
+  # an H100). No USD (too large to return); the wall time and frames come back, and the pictures.
+  T=${TARGET_T:-540} run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
+    --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' \
+    --set output.dir=\"$HOME/target\" --set output.xdmf=false --set output.usd=false --set output.frame_every=8.0
+  T=120 run python3 benchmarks/showcase_pictures.py "$HOME/target" "$out"
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
