@@ -125,19 +125,23 @@ class Level:
 class MultigridPreconditioner:
     """V-cycle preconditioner for an :class:`EquilibriumSolver` (see module docstring).
 
-    sweeps: degree of the Chebyshev (block-Jacobi preconditioned) smoother before and after each
-    coarse correction; max_coarse_nodes: coarsen until every structure has at most this many
+    sweeps, coarse_sweeps: degree of the Chebyshev (block-Jacobi preconditioned) smoother before and
+    after each coarse correction on the fine level and on the coarse levels (a coarse level costs
+    1/8 of the one above it, and smoothing it harder cuts the PCG iterations; measured on the
+    peers' post, Newton from rest: 3/3 -> 392 PCG iterations (mean of the plain and locking-free
+    elements), 3/6 -> 282, 3/9 -> 259, 3/12 -> 238, i.e. 20 % less work per solve from 6 on); max_coarse_nodes: coarsen until every structure has at most this many
     nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
     products P^T A P of the fine stiffness, refreshed by the solver after each assembly
     (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
     correction overshoots).
     """
 
-    def __init__(self, solver, sweeps: int = 3, max_coarse_nodes: int = 120, max_levels: int = 8):
+    def __init__(self, solver, sweeps: int = 3, coarse_sweeps: int = 6, max_coarse_nodes: int = 120, max_levels: int = 8):
         from lcewarp.model import Model
 
         self.solver = solver
         self.sweeps = sweeps
+        self.coarse_sweeps = coarse_sweeps
         fine = solver.model
         device = fine.device
         self._zero_shift = wp.zeros(1, dtype=wp.float64, device=device)
@@ -259,9 +263,10 @@ class MultigridPreconditioner:
         self._vcycle(0, r, z)
 
     def _smooth(self, k: int, rhs, e, from_zero: bool) -> None:
-        """Chebyshev smoothing of degree `sweeps` on D^-1 A over [lambda_max / 30, lambda_max]:
-        a fixed polynomial (symmetric), far stronger per matrix product than damped Jacobi
-        when lambda_max(D^-1 A) is large, as the mean-dilatation coupling makes it."""
+        """Chebyshev smoothing of degree `sweeps` (level 0) or `coarse_sweeps` on D^-1 A over
+        [lambda_max / 30, lambda_max]: a fixed polynomial (symmetric), far stronger per matrix
+        product than damped Jacobi when lambda_max(D^-1 A) is large, as the mean-dilatation
+        coupling makes it."""
         lv = self.levels[k]
         m = lv.model
         n, dev = m.node_count, m.device
@@ -277,7 +282,7 @@ class MultigridPreconditioner:
             self._matvec(k, e, lv.tmp)
             # a = 0: the stale (finite) direction in lv.d drops out.
             wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, 0.0, 1.0 / theta], outputs=[lv.d, e], device=dev)
-        for _ in range(self.sweeps - 1):
+        for _ in range((self.sweeps if k == 0 else self.coarse_sweeps) - 1):
             self._matvec(k, e, lv.tmp)
             rho_new = 1.0 / (2.0 * sigma - rho)
             wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, rho_new * rho, 2.0 * rho_new / delta],
