@@ -194,11 +194,11 @@ def _plot_trajectories(r: dict, sel: np.ndarray, path: Path) -> None:
         ax.set_ylabel("tip displacement y (um)")
     else:
         # Array view: each trajectory drawn at its post's rest centre, magnified so that the
-        # largest excursion spans ~40 % of the post pitch (the factor is in the title).
+        # largest excursion spans 32-80 % of the post pitch (a factor 1, 2 or 5 x 10^k, in the title).
         centers = r["rest_centers"][sel]
         extent = np.nanmax(np.linalg.norm(xy, axis=2)) if np.isfinite(xy).any() else 0.0
         pitch = _nearest_neighbour_distance(centers)
-        gain = _nice(0.4 * pitch / extent) if extent > 0.0 and pitch > 0.0 else 1.0
+        gain = _nice(0.8 * pitch / extent) if extent > 0.0 and pitch > 0.0 else 1.0
         pts = centers[None, :, :] + gain * xy  # (T, P, 2)
         segments = np.stack([pts[:-1], pts[1:]], axis=2).transpose(1, 0, 2, 3).reshape(-1, 2, 2)
         t_mid = np.tile(0.5 * (r["time"][:-1] + r["time"][1:]), len(sel))
@@ -212,7 +212,7 @@ def _plot_trajectories(r: dict, sel: np.ndarray, path: Path) -> None:
         ax.autoscale_view()
         fig.colorbar(lines, ax=ax, label="time (s)")
         ax.legend(fontsize="small", loc="upper right")
-        ax.set_title(f"{r['scene']}: tip trajectories of {len(sel)} posts, top view (displacement x{gain:g})")
+        ax.set_title(f"{r['scene']}: tip trajectories of {len(sel)} posts\ntop view, displacement x{gain:g}")
         ax.set_xlabel("x (um)")
         ax.set_ylabel("y (um)")
     ax.set_aspect("equal", adjustable="datalim")
