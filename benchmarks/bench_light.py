@@ -26,16 +26,19 @@ from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 
-def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 0.0, -0.1)):
-    mesh = post_array_mesh(posts, spacing=75.0)
+def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 0.0, -0.1), fresh: bool = False,
+             shape: str = "square", bvh: str | None = None, self_shadowing: bool = True):
+    mesh = post_array_mesh(posts, spacing=75.0, shape=shape)
     model = Model(mesh, device=device)
     lights = lamp_pair(direction, 42.0)
     rng = np.random.default_rng(0)
-    state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
-    exact = LightTransport(model, lights)  # the march: exact path lengths (checked against trimesh)
+    trans = np.ones(model.node_count) if fresh else rng.uniform(0.3, 1.0, model.node_count)
+    state = State(model, trans_fraction=trans)
+    # The march: exact path lengths (checked against trimesh).
+    exact = LightTransport(model, lights, self_shadowing=self_shadowing, bvh_constructor=bvh)
     exact.update(state, 0.0)
     reference = state.intensity.numpy().copy()
-    light = exact if transport == "march" else LightTransport(model, lights, transport=transport)
+    light = exact if transport == "march" else LightTransport(model, lights, self_shadowing=self_shadowing, transport=transport, bvh_constructor=bvh)
 
     def step():
         light.invalidate()
@@ -64,12 +67,20 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, nargs="+", default=[1])
     p.add_argument("--transports", default="march,recursion")
+    p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, -0.1],
+                   help="lamp propagation direction (default: along +x, 5.7 deg down; 1 0 0 is horizontal, in the node layers)")
+    p.add_argument("--fresh", action="store_true", help="trans fraction 1 everywhere (the first step) instead of random 0.3-1")
+    p.add_argument("--shape", default="square", choices=["square", "circle"])
+    p.add_argument("--no-self-shadowing", action="store_true",
+                   help="pass hits on a ray's own post through, as runs of straight posts do (auto effects)")
+    p.add_argument("--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: Warp's for the device)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    rows = [run_case(device, n, t) for n in a.posts for t in a.transports.split(",")]
-    print_table("light transport, lamp pair along +x tilted 5.7 deg down (float32 geometry, float64 depths); "
-                "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
+    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing) for n in a.posts for t in a.transports.split(",")]
+    print_table(f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
+                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'default'}, self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, "
+                "float64 depths); recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
 
 
 if __name__ == "__main__":

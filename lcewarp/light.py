@@ -103,6 +103,7 @@ class LightTransport:
         self_shadowing: bool = True,
         transport: str = "march",
         recursion_tol: float = 1e-12,
+        bvh_constructor: str | None = None,
     ):
         if transport not in ("march", "recursion"):
             raise ValueError(f"light transport must be 'march' or 'recursion', got {transport!r}")
@@ -134,7 +135,8 @@ class LightTransport:
                 self._change = wp.zeros(1, dtype=wp.float64)
                 self.recursion_sweeps = 0
             needs_bvh = inter_shadowing or self_shadowing
-            self.bvh = wp.Mesh(points=self.points, indices=model.boundary_triangles) if needs_bvh else None
+            self.bvh = (wp.Mesh(points=self.points, indices=model.boundary_triangles, bvh_constructor=bvh_constructor)
+                        if needs_bvh else None)
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)

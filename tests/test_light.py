@@ -107,6 +107,22 @@ def test_shadowed_post_gets_no_light_and_its_neighbour_all_of_it(device):
     assert lit_face(d_off, 1) == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("constructor", ["sah", "median", "lbvh"])
+def test_bvh_constructor_does_not_change_the_light(device, constructor):
+    """The BVH only finds where light strikes material again: every builder gives the same depths
+    (a string of three posts in each other's shadow, lit at a slant so that every ray meets BVH hits)."""
+    model = post(device, height=12.0, centers=((0.0, 0.0), (45.0, 0.0), (90.0, 0.0)))
+    direction = (1.0, 0.2, -0.1)
+    state = State(model)
+    depths = []
+    for builder in (None, constructor):
+        lt = LightTransport(model, [DirectionalLight(direction, 1.0)], bvh_constructor=builder)
+        lt.optical_depths(state, [0])
+        depths.append(lt.optical_depth[0].numpy())
+    assert depths[0].max() > 10.0  # the posts behind are deep in shadow
+    np.testing.assert_allclose(depths[1], depths[0], rtol=1e-6, atol=1e-6)
+
+
 def test_non_convex_structure_shadows_itself(device):
     """A U-shaped structure (two pillars joined at the base): light through the front pillar
     reaches the back pillar attenuated by the front pillar's thickness, but only with the BVH."""

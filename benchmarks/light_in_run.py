@@ -1,0 +1,62 @@
+"""Light update time inside a run (the array benchmark's scene), step by step, with hexes per ray.
+
+    python benchmarks/light_in_run.py --device cuda --posts 400 [--steps 3] [--direction 1 0 0]
+
+bench_arrays times the light stage of whole steps; this shows each step's light update alone
+(synchronized, best of 3) and the march's hexes per ray, to see how the deformed shape and the
+bleaching change its cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import types
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import warp as wp  # noqa: E402
+from bench_arrays import array_scene  # noqa: E402
+from common import device_line, setup  # noqa: E402
+
+from lcewarp.runner import build  # noqa: E402
+from lcewarp.scene import load_scene  # noqa: E402
+from lcewarp.state import State  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="auto")
+    p.add_argument("--posts", type=int, default=400)
+    p.add_argument("--steps", type=int, default=3)
+    p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
+    a = p.parse_args()
+    device = setup(a.device)
+    print(device_line(device))
+    opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=1.0, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
+                                 size=30.0, height=150.0, intensity=42.0)
+    scene = array_scene(a.posts, opts)
+    scene["lights"][0]["direction"] = list(a.direction)
+    s = build(load_scene(scene), device)
+    sim, light = s.simulation, s.simulation.light
+    state = State(s.model)
+    for k in range(a.steps + 1):
+        best = 1e9
+        for _ in range(3):
+            wp.synchronize_device(device)
+            t0 = time.perf_counter()
+            light.invalidate()
+            light.update(state, float(k))
+            wp.synchronize_device(device)
+            best = min(best, time.perf_counter() - t0)
+        steps = light.path_steps.numpy()
+        print(f"t = {k} s: light update {1e3 * best:.1f} ms, hexes per ray (last light) mean {steps.mean():.1f} max {steps.max()}",
+              flush=True)
+        if k < a.steps:
+            sim.step(state, 1.0)
+
+
+if __name__ == "__main__":
+    main()
