@@ -237,7 +237,7 @@ def element_stiffness(
 ):
     """Add the stiffness block d^2 Pi_e / dx_a dx_b (uN/um) of node pair (a, b), a <= b, of element
     e, and its transpose, to the block values (mat33d, or mat33f for float32 storage: computed in
-    float64, rounded once per element). One thread per (element, pair), from terms (gauss_point_terms).
+    float64, rounded once per block). One thread per (element, pair), from terms (gauss_point_terms).
 
     Per Gauss point, with p = 2 F G, q = cof F G (the derivatives of I1 and J):
     psi_11 pA(x)pB + psi_1J (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + (2 psi_1 GA.GB + a_nem GA.Q GB) I
