@@ -17,6 +17,16 @@ set -u
 stage=$1; out=$2
 log="$out/$stage.txt"
 run() { echo "### $*" | tee -a "$log"; timeout "$T" "$@" 2>&1 | grep -v "^Module " | tee -a "$log"; }
+# The 400-post showcase, 120 s lit + 120 s dark, into $HOME/<dir> (extra --set arguments after it),
+# then its pictures to OUT. --resume: a call cut short by its limit leaves a valid file; the next
+# call continues it.
+showcase_run() {
+  local dir=$1; shift
+  run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
+    --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' --set output.dir=\"$HOME/$dir\" \
+    --set output.xdmf=false --set output.frame_every=8.0 "$@"
+  T=120 run python3 benchmarks/showcase_pictures.py "$HOME/$dir" "$out"
+}
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$log"
 case $stage in
 mechanics)
@@ -46,19 +56,13 @@ light)
   T=120 run python3 benchmarks/bench_light.py --device cuda --posts 1 16 400
   ;;
 showcase)
-  # --resume: a call cut short by its limit leaves a valid file; the next call continues it.
-  T=${SHOWCASE_T:-420} run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
-    --set simulation.voxel=6.0 --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' \
-    --set output.dir=\"$HOME/showcase\" --set output.xdmf=false --set output.frame_every=8.0
-  T=120 run python3 benchmarks/showcase_pictures.py "$HOME/showcase" "$out"
+  # 6 um, with its USD (too large to return: the stage prints its size).
+  T=${SHOWCASE_T:-420} showcase_run showcase --set simulation.voxel=6.0
   ;;
 target)
   # Issue 5's target: the 400-post array at 3 um, 120 s lit + 120 s dark at dt = 1 s (< 5 min on
-  # an H100). No USD (too large to return); the wall time and frames come back, and the pictures.
-  T=${TARGET_T:-540} run python3 -m lcewarp run scenes/arrays/showcase-20x20-lamp-pair.toml --device cuda --resume \
-    --set simulation.duration=240.0 --set 'lights.0.on=[[0.0, 120.0]]' \
-    --set output.dir=\"$HOME/target\" --set output.xdmf=false --set output.usd=false --set output.frame_every=8.0
-  T=120 run python3 benchmarks/showcase_pictures.py "$HOME/target" "$out"
+  # an H100). No USD; the wall time and frames come back, and the pictures.
+  T=${TARGET_T:-540} showcase_run target --set output.usd=false
   ;;
 lightdiag)
   # Why the light took 908 ms per step inside bench_arrays at 400 posts on an H200 when bench_light's

@@ -129,8 +129,8 @@ class MultigridPreconditioner:
     after each coarse correction on the fine level and on the coarse levels (a coarse level costs
     1/8 of the one above it, and smoothing it harder cuts the PCG iterations; measured on the
     peers' post, Newton from rest: 3/3 -> 392 PCG iterations (mean of the plain and locking-free
-    elements), 3/6 -> 282, 3/9 -> 259, 3/12 -> 238, i.e. 20 % less work per solve from 6 on); max_coarse_nodes: coarsen until every structure has at most this many
-    nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
+    elements), 3/6 -> 282, 3/9 -> 259, 3/12 -> 238, i.e. 20 % less work per solve from 6 on);
+    max_coarse_nodes: coarsen until every structure has at most this many nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
     products P^T A P of the fine stiffness, refreshed by the solver after each assembly
     (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
     correction overshoots).
