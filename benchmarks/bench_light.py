@@ -35,10 +35,11 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     trans = np.ones(model.node_count) if fresh else rng.uniform(0.3, 1.0, model.node_count)
     state = State(model, trans_fraction=trans)
     # The march: exact path lengths (checked against trimesh).
-    exact = LightTransport(model, lights, self_shadowing=self_shadowing, bvh_constructor=bvh)
+    options = {"self_shadowing": self_shadowing, "bvh_constructor": bvh}
+    exact = LightTransport(model, lights, **options)
     exact.update(state, 0.0)
     reference = state.intensity.numpy().copy()
-    light = exact if transport == "march" else LightTransport(model, lights, self_shadowing=self_shadowing, transport=transport, bvh_constructor=bvh)
+    light = exact if transport == "march" else LightTransport(model, lights, transport=transport, **options)
 
     def step():
         light.invalidate()
@@ -77,10 +78,12 @@ def main():
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing) for n in a.posts for t in a.transports.split(",")]
+    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing)
+            for n in a.posts for t in a.transports.split(",")]
     print_table(f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
-                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'default'}, self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, "
-                "float64 depths); recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
+                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'default'}, "
+                f"self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, float64 depths); "
+                "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
 
 
 if __name__ == "__main__":
