@@ -6,7 +6,8 @@
 #   bash benchmarks/gpu_session.sh peers OUT PEERS   # the peers' post on CUDA: lcewarp, torch-fem, warp.fem (PEERS: ../shared/peers)
 #   bash benchmarks/gpu_session.sh refinement OUT    # the slow refinement test on CUDA
 #   bash benchmarks/gpu_session.sh profile OUT       # V-cycle kernel profile, 1 and 100 posts
-#   bash benchmarks/gpu_session.sh arrays OUT        # bench_arrays 1/16/100/400 posts (light / chemistry / mechanics split)
+#   bash benchmarks/gpu_session.sh arrays OUT        # bench_arrays 1/16/100/400 posts (light / chemistry / mechanics split), 400 in float32
+#   bash benchmarks/gpu_session.sh arrays1000 OUT    # bench_arrays 1000 posts
 #   bash benchmarks/gpu_session.sh light OUT         # bench_light 1/16/400 posts, march and recursion
 #   bash benchmarks/gpu_session.sh showcase OUT      # 400-post showcase (6 um, 120 s lit + 120 s dark), pictures to OUT
 #   bash benchmarks/gpu_session.sh target OUT        # the same at 3 um, dt = 1 s, no USD: issue 5's 5-minute target
@@ -51,6 +52,10 @@ profile)
 arrays)
   T=300 run python3 benchmarks/bench_arrays.py --device cuda --posts 1 16 100 400 --steps 3 --warmup 2
   T=150 run python3 benchmarks/bench_arrays.py --device cuda --posts 400 --steps 3 --warmup 2 --rtol 1e-4
+  T=150 run python3 benchmarks/bench_arrays.py --device cuda --posts 400 --steps 3 --warmup 2 --rtol 1e-4 --stiffness-precision float32
+  ;;
+arrays1000)
+  T=500 run python3 benchmarks/bench_arrays.py --device cuda --posts 1000 --steps 2 --warmup 2 --rtol 1e-4
   ;;
 light)
   T=120 run python3 benchmarks/bench_light.py --device cuda --posts 1 16 400
@@ -68,7 +73,7 @@ lightdiag)
   # Why the light took 908 ms per step inside bench_arrays at 400 posts on an H200 when bench_light's
   # 400 posts take 25.6 ms: the run's case (circular posts, horizontal lamp, fresh material,
   # self-shadowing off) step by step, then bench_light moved towards it one setting at a time.
-  T=200 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 2
+  T=200 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing

@@ -17,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from bench_arrays import array_scene  # noqa: E402
 from common import device_line, setup  # noqa: E402
@@ -36,12 +37,23 @@ def main():
     device = setup(a.device)
     print(device_line(device))
     opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=1.0, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
-                                 size=30.0, height=150.0, intensity=42.0)
+                                 size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64")
     scene = array_scene(a.posts, opts)
     scene["lights"][0]["direction"] = list(a.direction)
     s = build(load_scene(scene), device)
     sim, light = s.simulation, s.simulation.light
     state = State(s.model)
+    # Where long rays start: on a top face, a side face, or inside (the run's lamp is horizontal, so
+    # a top-face node's ray runs in the plane of its post's top face).
+    rest = s.model.rest_positions.numpy()
+    mesh = s.model.mesh
+    top = np.zeros(len(rest), dtype=bool)
+    for p in range(mesh.structure_count):
+        n0, n1 = mesh.node_offsets[p], mesh.node_offsets[p + 1]
+        top[n0:n1] = np.isclose(rest[n0:n1, 2], rest[n0:n1, 2].max())
+    boundary = np.zeros(len(rest), dtype=bool)
+    boundary[np.unique(mesh.boundary_quads)] = True
+    where = {"top face": top, "other boundary": boundary & ~top, "interior": ~boundary}
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):
@@ -52,8 +64,12 @@ def main():
             wp.synchronize_device(device)
             best = min(best, time.perf_counter() - t0)
         steps = light.path_steps.numpy()
-        print(f"t = {k} s: light update {1e3 * best:.1f} ms, hexes per ray (last light) mean {steps.mean():.1f} max {steps.max()}",
-              flush=True)
+        print(f"t = {k} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH hits, last light) mean "
+              f"{steps.mean():.1f} max {steps.max()}; rays over 200 steps: {(steps > 200).sum()}", flush=True)
+        for name, mask in where.items():
+            sub = steps[mask]
+            print(f"    {name:14s}: {mask.sum():8d} nodes, steps mean {sub.mean():6.1f} max {sub.max():5d}, "
+                  f"over 200: {(sub > 200).sum()}", flush=True)
         if k < a.steps:
             sim.step(state, 1.0)
 
