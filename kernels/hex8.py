@@ -227,6 +227,46 @@ def gauss_point_terms(
     terms[e, g] = t
 
 
+@wp.func
+def mean_dilatation_moduli(terms: wp.array2d(dtype=GaussPointTerms), e: int, mat: MaterialParams) -> wp.vec2d:
+    """(U'(Jbar), U''(Jbar) / V0) of element e with mean dilatation (MPa, MPa/um^3), else zeros."""
+    if mat.mean_dilatation == 0:
+        return wp.vec2d(ZERO, ZERO)
+    V0 = ZERO
+    v = ZERO
+    for g in range(8):
+        w = terms[e, g].weights
+        V0 += w[6]
+        v += w[6] * w[7]
+    vol = volumetric_energy(v / V0, mat)
+    return wp.vec2d(vol[1], vol[2] / V0)
+
+
+@wp.func
+def gauss_point_block(t: GaussPointTerms, gA: wp.vec3d, gB: wp.vec3d, n: wp.vec3d, U1: wp.float64) -> wp.mat33d:
+    """One Gauss point's share of the stiffness block between two shape functions with rest
+    gradients gA, gB (1/um), all but the mean dilatation's rank-one term (uN/um).
+
+    With p = 2 F G, q = cof F G (the derivatives of I1 and J):
+    psi_11 pA(x)pB + psi_1J (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + (2 psi_1 GA.GB + a_nem GA.Q GB) I
+    - psi_J skew(F (GA x GB)), with U'(Jbar) joining psi_J under mean dilatation;
+    Q = 3/2 n(x)n - I/2: GA.Q GB = 3/2 (n.GA)(n.GB) - GA.GB/2.
+    """
+    w = t.weights
+    fA = t.F @ gA
+    fB = t.F @ gB
+    qA = t.cof @ gA
+    qB = t.cof @ gB
+    gAgB = wp.dot(gA, gB)
+    identity_part = w[3] * gAgB + w[4] * (wp.float64(1.5) * wp.dot(n, gA) * wp.dot(n, gB) - HALF * gAgB)
+    return (
+        wp.outer(wp.float64(4.0) * w[0] * fA + TWO * w[1] * qA, fB)
+        + wp.outer(TWO * w[1] * fA + w[2] * qA, qB)
+        + identity_part * wp.identity(n=3, dtype=wp.float64)
+        - (w[5] + w[6] * U1) * wp.skew(t.F @ wp.cross(gA, gB))
+    )
+
+
 @wp.kernel(enable_backward=False)
 def element_stiffness(
     director: wp.array(dtype=wp.vec3d),
@@ -239,9 +279,7 @@ def element_stiffness(
     e, and its transpose, to the block values (mat33d, or mat33f for float32 storage: computed in
     float64, rounded once per block). One thread per (element, pair), from terms (gauss_point_terms).
 
-    Per Gauss point, with p = 2 F G, q = cof F G (the derivatives of I1 and J):
-    psi_11 pA(x)pB + psi_1J (pA(x)qB + qA(x)pB) + psi_JJ qA(x)qB + (2 psi_1 GA.GB + a_nem GA.Q GB) I
-    - psi_J skew(F (GA x GB)). With mean dilatation, U'(Jbar) joins psi_J and the element adds
+    The block sums gauss_point_block over the Gauss points; with mean dilatation the element adds
     U''(Jbar) / V0 (dv/dx_a)(x)(dv/dx_b). element_blocks[e, 8 a + b] is the block index of (a, b).
     """
     tid = wp.tid()
@@ -250,46 +288,20 @@ def element_stiffness(
     ab = upper_pair(pair)
     a = ab[0]
     b = ab[1]
-    n = director[e]  # Q = 3/2 n(x)n - I/2: GA.Q GB = 3/2 (n.GA)(n.GB) - GA.GB/2
-
-    U1 = ZERO
-    U2V0 = ZERO
-    if mat.mean_dilatation != 0:
-        V0 = ZERO
-        v = ZERO
-        for g in range(8):
-            w = terms[e, g].weights
-            V0 += w[6]
-            v += w[6] * w[7]
-        vol = volumetric_energy(v / V0, mat)
-        U1 = vol[1]
-        U2V0 = vol[2] / V0
-
+    n = director[e]
+    moduli = mean_dilatation_moduli(terms, e, mat)
     blk = wp.mat33d()
     GvA = wp.vec3d()
     GvB = wp.vec3d()
     for g in range(8):
         t = terms[e, g]
-        w = t.weights
         xi = gauss_point(g)
         gA = t.shape_map @ shape_grad_ref(a, xi)
         gB = t.shape_map @ shape_grad_ref(b, xi)
-        fA = t.F @ gA
-        fB = t.F @ gB
-        qA = t.cof @ gA
-        qB = t.cof @ gB
-        gAgB = wp.dot(gA, gB)
-        identity_part = w[3] * gAgB + w[4] * (wp.float64(1.5) * wp.dot(n, gA) * wp.dot(n, gB) - HALF * gAgB)
-        blk += (
-            wp.outer(wp.float64(4.0) * w[0] * fA + TWO * w[1] * qA, fB)
-            + wp.outer(TWO * w[1] * fA + w[2] * qA, qB)
-            + identity_part * wp.identity(n=3, dtype=wp.float64)
-            - (w[5] + w[6] * U1) * wp.skew(t.F @ wp.cross(gA, gB))
-        )
-        GvA += w[6] * qA
-        GvB += w[6] * qB
-    if mat.mean_dilatation != 0:
-        blk += U2V0 * wp.outer(GvA, GvB)
+        blk += gauss_point_block(t, gA, gB, n, moduli[0])
+        GvA += t.weights[6] * (t.cof @ gA)
+        GvB += t.weights[6] * (t.cof @ gB)
+    blk += moduli[1] * wp.outer(GvA, GvB)
     stored = type(values[0])(blk)
     wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
     if b > a:

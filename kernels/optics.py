@@ -25,6 +25,11 @@ from .common import ZERO
 # Local node lists of the six hex faces (outward), as in lcewarp/geometry/voxel.py.
 FACE_NODES = wp.constant(wp.types.matrix(shape=(6, 4), dtype=wp.int32)(0, 4, 7, 3, 1, 2, 6, 5, 0, 1, 5, 4, 3, 7, 6, 2, 0, 3, 2, 1, 4, 5, 6, 7))
 MAX_MARCH_STEPS = wp.constant(4096)
+# A ray that advances less than the BVH offset this many steps in a row is stuck on a degenerate
+# crossing (a grazing ray on a warped face or edge, where float32 round-off decides each side):
+# it is moved on by STALL_SKIP offsets (attenuated by the hex it is in), which ends any cycle.
+MAX_STALLS = wp.constant(8)
+STALL_SKIP = wp.constant(64.0)
 
 
 @wp.kernel(enable_backward=False)
@@ -71,10 +76,21 @@ mat83f = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
 
 
 @wp.func
-def element_exit(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, origin: wp.vec3, direction: wp.vec3) -> wp.vec2:
+def element_exit(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    face_neighbors: wp.array2d(dtype=wp.int32),
+    e: int,
+    origin: wp.vec3,
+    direction: wp.vec3,
+    previous: int,
+) -> wp.vec2:
     """(t, face) where the ray leaves hex e: the farthest crossing with a face triangle whose
     outward normal faces along the ray. Faces the ray enters through or runs along are never
-    exits, so a ray along an edge or through a corner cannot bounce back; t = -1 if none."""
+    exits, so a ray along an edge or through a corner cannot bounce back; nor is the face back to
+    `previous`, the hex the ray came from (-1: none): on a deformed, warped face shared by two hexes
+    the two sides split the quad along different diagonals, and a ray grazing it could otherwise
+    pass back and forth at zero length. t = -1 if none."""
     # The 8 corners are gathered once (each is shared by three faces).
     corners = mat83f()
     for k in range(8):
@@ -83,6 +99,8 @@ def element_exit(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int
     best_face = float(-1.0)
     tol = float(1.0e-5)
     for f in range(6):
+        if previous >= 0 and face_neighbors[e, f] == previous:
+            continue
         p0 = corners[FACE_NODES[f, 0]]
         p1 = corners[FACE_NODES[f, 1]]
         p2 = corners[FACE_NODES[f, 2]]
@@ -183,16 +201,31 @@ def march_optical_depth(
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     depth = wp.float64(0.0)
     steps = int(0)
+    stalls = int(0)
+    previous = int(-1)
     while steps < MAX_MARCH_STEPS and depth < max_optical_depth:
+        if stalls >= MAX_STALLS:
+            skip = STALL_SKIP * offset
+            if element >= 0:
+                depth += attenuation[element] * wp.float64(skip)
+            p = p + skip * w
+            stalls = 0
         if element >= 0:
-            hit = element_exit(points, hexes, element, p, w)
+            hit = element_exit(points, hexes, face_neighbors, element, p, w, previous)
             t = hit[0]
             if t < 0.0:
                 element = -1  # degenerate crossing: continue from here as if outside
+                previous = -1
+                stalls += 1
             else:
                 depth += attenuation[element] * wp.float64(t)
                 p = p + t * w
                 steps += 1
+                if t < offset:
+                    stalls += 1
+                else:
+                    stalls = 0
+                previous = element
                 element = face_neighbors[element, int(hit[1])]
         else:
             if use_bvh == 0:
@@ -203,6 +236,11 @@ def march_optical_depth(
                 break
             p = start + q.t * w
             steps += 1
+            if q.t < offset:
+                stalls += 1
+            else:
+                stalls = 0
+            previous = -1
             same = triangle_structure[q.face] == node_structure[i]
             if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
                 element = triangle_element[q.face]
@@ -236,6 +274,7 @@ def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x:
 def upstream_system(
     points: wp.array(dtype=wp.vec3),
     hexes: wp.array2d(dtype=wp.int32),
+    face_neighbors: wp.array2d(dtype=wp.int32),
     node_element_offsets: wp.array(dtype=wp.int32),
     node_elements: wp.array(dtype=wp.int32),
     node_element_corner: wp.array(dtype=wp.int32),
@@ -270,7 +309,7 @@ def upstream_system(
     source[i] = wp.float64(0.0)
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     if element >= 0:
-        hit = element_exit(points, hexes, element, p, w)
+        hit = element_exit(points, hexes, face_neighbors, element, p, w, -1)
         t = hit[0]
         if t > 0.0:
             f = int(hit[1])

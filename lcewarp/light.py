@@ -199,8 +199,8 @@ class LightTransport:
             optics.upstream_system,
             dim=m.node_count,
             inputs=[
-                self.points, m.hexes, m.node_element_offsets, m.node_elements, m.node_element_corner, self.attenuation,
-                self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
+                self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
+                self.attenuation, self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
                 m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
                 wp.vec3(*self.lights[k].toward_light), float(self.offset),
             ],

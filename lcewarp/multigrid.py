@@ -27,7 +27,7 @@ import numpy as np
 import warp as wp
 
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
-from lcewarp.kernels import linalg
+from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
 
 
@@ -47,8 +47,9 @@ def structure_cells(mesh, s: int):
 
 
 def coarsen(mesh, fixed: np.ndarray):
-    """Coarse HexMesh (voxel x 2), its constrained components, and the prolongation
-    (parents (N_fine, 8) coarse node indices, weights (N_fine, 8))."""
+    """Coarse HexMesh (voxel x 2), its constrained components, the prolongation (parents
+    (N_fine, 8) coarse node indices, weights (N_fine, 8)), and the fine elements of every coarse
+    cell (children (E_coarse, 8): the fine hex in the octant at local corner o, or -1)."""
     structures, fine_ijk = [], []
     for s in range(mesh.structure_count):
         cells, origin, v, ijk = structure_cells(mesh, s)
@@ -63,6 +64,9 @@ def coarsen(mesh, fixed: np.ndarray):
     parents = np.full((N, 8), -1, dtype=np.int32)
     weights = np.zeros((N, 8), dtype=np.float64)
     cfixed = np.zeros((cmesh.node_count, 3), dtype=bool)
+    children = np.full((cmesh.element_count, 8), -1, dtype=np.int32)
+    octant_of_bits = np.zeros(8, dtype=np.int64)
+    octant_of_bits[HEX_CORNERS @ np.array([1, 2, 4])] = np.arange(8)
     for s in range(mesh.structure_count):
         cells_c = structures[s].cells
         e0c = cmesh.element_offsets[s]
@@ -71,6 +75,9 @@ def coarsen(mesh, fixed: np.ndarray):
         lookup[np.ravel_multi_index(cijk.T, cells_c.shape)] = np.arange(len(cijk)) + e0c
         n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
         e0, e1 = mesh.element_offsets[s], mesh.element_offsets[s + 1]
+        ijk = fine_ijk[s]
+        children[lookup[np.ravel_multi_index((ijk // 2).T, cells_c.shape)], octant_of_bits[(ijk % 2) @ np.array([1, 2, 4])]] = \
+            np.arange(e0, e1)
         # Parent coarse cell of each fine node: that of the first fine hex it belongs to.
         owner = np.full(n1 - n0, -1, dtype=np.int64)
         nodes = mesh.hexes[e0:e1].reshape(-1) - n0
@@ -81,7 +88,7 @@ def coarsen(mesh, fixed: np.ndarray):
         c0 = cmesh.rest_positions[corners[:, 0]]
         # Fine nodes sit at 0, 1/2 or 1 of a coarse cell: snap, so that far corners get an exact
         # zero weight (round-off "1e-16" weights would fill the Galerkin products in).
-        xi = np.round(2.0 * (mesh.rest_positions[n0:n1] - c0) / (2 * structures[s].voxel)) / 2.0
+        xi = np.round(2.0 * (mesh.rest_positions[n0:n1] - c0) / structures[s].voxel) / 2.0
         w = np.prod(np.where(HEX_CORNERS[None, :, :] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
         parents[n0:n1] = corners
         weights[n0:n1] = w
@@ -102,7 +109,7 @@ def coarsen(mesh, fixed: np.ndarray):
     referenced = np.zeros(cmesh.node_count, dtype=bool)
     referenced[parents[weights > 1e-12]] = True
     cfixed[~referenced] = True
-    return cmesh, cfixed, parents, weights
+    return cmesh, cfixed, parents, weights, children
 
 
 @dataclass
@@ -120,6 +127,7 @@ class Level:
     tmp: object = None
     d: object = None
     diag: object = None  # index of each row's diagonal block (k > 0)
+    children: object = None  # (k > 0) the finer level's elements in each of this level's cells
 
 
 class MultigridPreconditioner:
@@ -134,12 +142,25 @@ class MultigridPreconditioner:
     products P^T A P of the fine stiffness, refreshed by the solver after each assembly
     (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
     correction overshoots).
+    galerkin: how the first coarse operator is formed. "blocks": P^T A P from the stored fine
+    blocks (kernels/linalg.py galerkin_accumulate, every fine block scattered into up to 64 coarse
+    blocks with atomic adds). "elements": from the fine elements' Gauss point terms, a coarse cell
+    at a time (kernels/coarsening.py coarse_cell_stiffness: the same operator to round-off, as much
+    arithmetic as the fine element stiffness, 8x the block route's, but 1/40 of its atomic adds). "auto": elements on
+    CUDA, where the atomics bound the block route, blocks on the CPU, where atomics are plain adds.
+    Deeper levels always use the blocks of the level above.
     """
 
-    def __init__(self, solver, sweeps: int = 3, coarse_sweeps: int = 6, max_coarse_nodes: int = 120, max_levels: int = 8):
+    def __init__(self, solver, sweeps: int = 3, coarse_sweeps: int = 6, max_coarse_nodes: int = 120, max_levels: int = 8,
+                 galerkin: str = "auto"):
         from lcewarp.model import Model
 
+        if galerkin not in ("auto", "blocks", "elements"):
+            raise ValueError(f"galerkin must be 'auto', 'blocks' or 'elements', got {galerkin!r}")
         self.solver = solver
+        if galerkin == "auto":
+            galerkin = "elements" if wp.get_device(solver.model.device).is_cuda else "blocks"
+        self.galerkin = galerkin
         self.sweeps = sweeps
         self.coarse_sweeps = coarse_sweeps
         fine = solver.model
@@ -150,7 +171,7 @@ class MultigridPreconditioner:
         while len(self.levels) < max_levels:
             if np.diff(mesh.node_offsets).max() <= max_coarse_nodes:
                 break
-            cmesh, cfixed, parents, weights = coarsen(mesh, fixed)
+            cmesh, cfixed, parents, weights, children = coarsen(mesh, fixed)
             if cmesh.node_count >= mesh.node_count:
                 break
             # The coarse mesh's own node-to-node pattern holds P^T A P: a fine node interpolates
@@ -162,7 +183,8 @@ class MultigridPreconditioner:
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
             with wp.ScopedDevice(device):
                 lv = Level(cmodel, cmodel.row_length, cmodel.columns, wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
-                           wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index)
+                           wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index,
+                           children=wp.array(children, dtype=wp.int32))
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
         for lv in self.levels:
@@ -183,12 +205,18 @@ class MultigridPreconditioner:
         """values of each level k in `levels` (ascending) = P^T A_(k-1) P, then its block-Jacobi inverse."""
         for k in levels:
             fine, lv = self.levels[k - 1], self.levels[k]
-            values = self.solver.values if k == 1 else fine.values
             dev = lv.model.device
             lv.values.zero_()
-            wp.launch(linalg.galerkin_accumulate, dim=fine.model.block_count,
-                      inputs=[fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
-                              lv.model.fixed, lv.row_length, lv.columns], outputs=[lv.values], device=dev)
+            if k == 1 and self.galerkin == "elements":
+                m, cm, solver = fine.model, lv.model, self.solver
+                wp.launch(coarsening.coarse_cell_stiffness, dim=cm.element_count * 36,
+                          inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes,
+                                  cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
+            else:
+                values = self.solver.values if k == 1 else fine.values
+                wp.launch(linalg.galerkin_accumulate, dim=fine.model.block_count,
+                          inputs=[fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
+                                  lv.model.fixed, lv.row_length, lv.columns], outputs=[lv.values], device=dev)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 

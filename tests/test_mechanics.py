@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from lcewarp.geometry import StructureCells, build_hex_mesh
+from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
@@ -323,6 +323,41 @@ def test_cpu_and_cuda_agree():
     assert np.abs(results[0] - results[1]).max() < 1e-6
 
 
+def test_multigrid_prolongation_is_trilinear_interpolation_on_every_level():
+    """P must interpolate coarse nodal values trilinearly: a linear field on the coarse nodes comes
+    out exact on the fine nodes, and every fine node interpolates only from corners of one coarse
+    cell that contains it, with weights in {0, 1/8, 1/4, 1/2, 1} summing to 1. Checked on two
+    structures of different voxel sizes (a bent, odd-sized L shape and a post), every level."""
+    from lcewarp.multigrid import coarsen
+
+    cells = np.zeros((5, 3, 7), dtype=bool)
+    cells[:, :, :2] = True
+    cells[:2, :, :] = True
+    mesh = build_hex_mesh([StructureCells(cells, np.array([1.0, -2.0, 0.0]), 3.0, np.array([0.0, 0.0, 1.0]), clamp="base"),
+                           post_structure("square", 8.0, 24.0, 2.0, center=(40.0, 0.0))])
+    fixed = np.repeat(mesh.clamped[:, None], 3, axis=1)
+    levels = 0
+    while np.diff(mesh.node_offsets).max() > 20:
+        cmesh, cfixed, parents, weights, children = coarsen(mesh, fixed)
+        X, Xc = mesh.rest_positions, cmesh.rest_positions
+        np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-15)
+        assert set(np.unique(weights)) <= {0.0, 0.125, 0.25, 0.5, 1.0}
+        linear = lambda x: 0.3 * x[:, 0] - 1.7 * x[:, 1] + 0.9 * x[:, 2] + 2.0  # noqa: E731
+        np.testing.assert_allclose((weights * linear(Xc)[parents]).sum(axis=1), linear(X), atol=1e-12)
+        # The parents are the corners of one coarse cell, which holds the fine node.
+        lo, hi = Xc[parents].min(axis=1), Xc[parents].max(axis=1)
+        assert np.all((X >= lo - 1e-9) & (X <= hi + 1e-9))
+        # Every fine element lies in the coarse cell that lists it, at the octant it is listed at.
+        Xh, Xch = X[mesh.hexes], Xc[cmesh.hexes]
+        cell, octant = np.nonzero(children >= 0)
+        fine = children[cell, octant]
+        assert np.array_equal(np.sort(fine), np.arange(mesh.element_count))
+        np.testing.assert_allclose(Xh[fine, 0], 0.5 * (Xch[cell, 0] + Xch[cell, octant]), atol=1e-9)
+        mesh, fixed = cmesh, cfixed
+        levels += 1
+    assert levels >= 2
+
+
 def test_multigrid_preconditioner_solves_the_same_systems_in_fewer_iterations(device, rng):
     """The V-cycle is symmetric positive definite on the free space, and PCG with it reaches the
     same solution as block Jacobi in far fewer iterations."""
@@ -387,18 +422,31 @@ def _dense_bsr(row_length, columns, values, n):
     return A
 
 
-def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(device):
+@pytest.mark.parametrize("galerkin", ["blocks", "elements"])
+@pytest.mark.parametrize("constraints", ["clamped base", "scattered components"])
+def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(device, galerkin, constraints):
     """After the stiffness changes, refresh() must give the coarse operator P^T A P of the new
     stiffness (checked against a dense product, with P the masked trilinear prolongation), so the
-    V-cycle follows the Newton iterates; the coarse mesh's pattern must hold the whole product."""
+    V-cycle follows the Newton iterates; the coarse mesh's pattern must hold the whole product.
+    Both routes: from the stored fine blocks, and from the fine elements' Gauss point terms a coarse
+    cell at a time. "scattered components" adds single constrained components on fine nodes whose
+    coarse parents stay free (as an anchor's edge does), the case where the element route must cut
+    per component."""
     from lcewarp.multigrid import MultigridPreconditioner
 
-    model = post_model(device, 12.0, 96.0, 3.0)
+    fixed = None
+    if constraints == "scattered components":
+        mesh = build_hex_mesh([post_structure("square", 12.0, 96.0, 3.0)])
+        fixed = np.repeat(mesh.clamped[:, None], 3, axis=1)
+        odd = np.nonzero(np.isclose(np.mod(mesh.rest_positions[:, 2], 6.0), 3.0))[0]  # fine layers between coarse ones
+        fixed[odd[::7], 0] = True
+        fixed[odd[3::11], 2] = True
+    model = post_model(device, 12.0, 96.0, 3.0, fixed=fixed)
     x = model.mesh.rest_positions[:, 0]
     solver = EquilibriumSolver(model, SolverOptions(preconditioner="jacobi"))
     state = State(model)
     solver.assemble_hessian(state.positions, state.trans_fraction)
-    mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
+    mg = MultigridPreconditioner(solver, max_coarse_nodes=20, galerkin=galerkin)
     coarse = mg.levels[1]
     before = coarse.values.numpy().copy()
     bent, _, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
