@@ -28,6 +28,9 @@ MAX_MARCH_STEPS = wp.constant(4096)
 # A ray that advances less than the BVH offset this many steps in a row is stuck on a degenerate
 # crossing (a grazing ray on a warped face or edge, where float32 round-off decides each side):
 # it is moved on by STALL_SKIP offsets (attenuated by the hex it is in), which ends any cycle.
+# Measured on 100 posts after one lit step (CPU, benchmarks/light_in_run.py): without this guard
+# and the no-way-back rule of element_exit, 7,944 rays ran into MAX_MARCH_STEPS and the light
+# took 10.2 s against 4.0 s at rest; with them, no ray does (the longest takes 818 steps), 4.4 s.
 MAX_STALLS = wp.constant(8)
 STALL_SKIP = wp.constant(64.0)
 
@@ -202,10 +205,10 @@ def march_optical_depth(
     depth = wp.float64(0.0)
     steps = int(0)
     stalls = int(0)
+    skip = STALL_SKIP * offset
     previous = int(-1)
     while steps < MAX_MARCH_STEPS and depth < max_optical_depth:
         if stalls >= MAX_STALLS:
-            skip = STALL_SKIP * offset
             if element >= 0:
                 depth += attenuation[element] * wp.float64(skip)
             p = p + skip * w

@@ -136,8 +136,9 @@ class MultigridPreconditioner:
     sweeps, coarse_sweeps: degree of the Chebyshev (block-Jacobi preconditioned) smoother before and
     after each coarse correction on the fine level and on the coarse levels (a coarse level costs
     1/8 of the one above it, and smoothing it harder cuts the PCG iterations; measured on the
-    peers' post, Newton from rest: 3/3 -> 392 PCG iterations (mean of the plain and locking-free
-    elements), 3/6 -> 282, 3/9 -> 259, 3/12 -> 238, i.e. 20 % less work per solve from 6 on);
+    peers' post, Newton from rest, PCG iterations of the plain / locking-free element: 2/2 -> 78 / 84,
+    3/3 -> 59 / 65, 3/6 -> 48 / 56, 4/4 -> 53 / 59; on the CPU all take 0.95-1.15 s, and on a
+    large array the fewest fine-level products (3/6) win);
     max_coarse_nodes: coarsen until every structure has at most this many nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
     products P^T A P of the fine stiffness, refreshed by the solver after each assembly
     (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
