@@ -10,6 +10,7 @@ kernel cache (under the home directory) is reused across runs and CI clones:
 - ``linalg``: block-sparse (3x3 blocks, stored slot-major) matrix-vector product, block-Jacobi preconditioner and the
   device-side pieces of the preconditioned conjugate-gradient solve.
 - ``coarsening``: the multigrid's first coarse operator assembled from the fine elements.
+- ``stiffness_cpu``: the element stiffness one element per thread (the CPU's layout).
 
 Units: micrometres, seconds, MPa (forces in uN, energies in pJ).
 """

@@ -252,18 +252,31 @@ def gauss_point_block(t: GaussPointTerms, gA: wp.vec3d, gB: wp.vec3d, n: wp.vec3
     - psi_J skew(F (GA x GB)), with U'(Jbar) joining psi_J under mean dilatation;
     Q = 3/2 n(x)n - I/2: GA.Q GB = 3/2 (n.GA)(n.GB) - GA.GB/2.
     """
-    w = t.weights
-    fA = t.F @ gA
-    fB = t.F @ gB
-    qA = t.cof @ gA
-    qB = t.cof @ gB
+    return gauss_point_block_images(t.weights, t.F, gA, t.F @ gA, t.cof @ gA, gB, t.F @ gB, t.cof @ gB, n, U1)
+
+
+@wp.func
+def gauss_point_block_images(
+    w: vec8d,
+    F: wp.mat33d,
+    gA: wp.vec3d,
+    fA: wp.vec3d,
+    qA: wp.vec3d,
+    gB: wp.vec3d,
+    fB: wp.vec3d,
+    qB: wp.vec3d,
+    n: wp.vec3d,
+    U1: wp.float64,
+) -> wp.mat33d:
+    """gauss_point_block from the Gauss point's weights w and F, the gradients gA, gB and their
+    images fA = F gA, qA = cof F gA (and fB, qB), for callers that reuse the images."""
     gAgB = wp.dot(gA, gB)
     identity_part = w[3] * gAgB + w[4] * (wp.float64(1.5) * wp.dot(n, gA) * wp.dot(n, gB) - HALF * gAgB)
     return (
         wp.outer(wp.float64(4.0) * w[0] * fA + TWO * w[1] * qA, fB)
         + wp.outer(TWO * w[1] * fA + w[2] * qA, qB)
         + identity_part * wp.identity(n=3, dtype=wp.float64)
-        - (w[5] + w[6] * U1) * wp.skew(t.F @ wp.cross(gA, gB))
+        - (w[5] + w[6] * U1) * wp.skew(F @ wp.cross(gA, gB))
     )
 
 

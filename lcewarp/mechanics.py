@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from lcewarp.kernels import hex8, linalg
+from lcewarp.kernels import hex8, linalg, stiffness_cpu
 
 
 class EquilibriumError(RuntimeError):
@@ -204,8 +204,13 @@ class EquilibriumSolver:
         wp.launch(hex8.gauss_point_terms, dim=m.element_count * 8,
                   inputs=[m.rest_positions, positions, m.hexes, trans_fraction, self.material_params],
                   outputs=[self.gauss_terms], device=m.device)
-        wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
-                  inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
+        # 36 threads per element on a GPU; on the CPU one per element, which computes each Gauss
+        # point's shape gradients once instead of once per block (1.6x faster on one post).
+        if wp.get_device(m.device).is_cuda:
+            kernel, dim = hex8.element_stiffness, m.element_count * 36
+        else:
+            kernel, dim = stiffness_cpu.element_stiffness_per_element, m.element_count
+        wp.launch(kernel, dim=dim, inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
                   outputs=[self.values], device=m.device)
 
     def assemble_hessian(self, positions, trans_fraction) -> None:

@@ -323,6 +323,30 @@ def test_cpu_and_cuda_agree():
     assert np.abs(results[0] - results[1]).max() < 1e-6
 
 
+def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
+    """The solver assembles with 36 threads per element on CUDA and one per element on the CPU:
+    both must give the same blocks, on an activated, bent post (float64 and float32 storage)."""
+    from lcewarp.kernels import hex8, stiffness_cpu
+
+    model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
+    x = model.mesh.rest_positions[:, 0]
+    state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    m = model
+    results = []
+    for kernel, dim in ((hex8.element_stiffness, m.element_count * 36), (stiffness_cpu.element_stiffness_per_element, m.element_count)):
+        for dtype in (wp.mat33d, wp.mat33f):
+            values = wp.zeros(solver.values.shape[0], dtype=dtype, device=device)
+            wp.launch(kernel, dim=dim, inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+                      outputs=[values], device=device)
+            results.append(values.numpy().astype(np.float64))
+    scale = np.abs(results[0]).max()
+    assert scale > 0
+    assert np.abs(results[0] - results[2]).max() < 1e-12 * scale
+    assert np.abs(results[1] - results[3]).max() < 1e-6 * scale
+    assert np.abs(results[0] - solver.values.numpy()).max() < 1e-12 * scale
+
+
 def test_multigrid_prolongation_is_trilinear_interpolation_on_every_level():
     """P must interpolate coarse nodal values trilinearly: a linear field on the coarse nodes comes
     out exact on the fine nodes, and every fine node interpolates only from corners of one coarse

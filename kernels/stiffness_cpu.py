@@ -1,0 +1,72 @@
+"""The element stiffness one element per thread, for the CPU (EquilibriumSolver on device "cpu").
+
+element_stiffness (kernels/hex8.py) runs 36 threads per element, the layout a GPU wants. On the
+CPU they run one after another and each recomputes, per Gauss point, its two shape gradients and
+their images under F and cof F; here they are computed once per element (8 per Gauss point
+instead of 72), and the Gauss point terms are read once. The same blocks to round-off (tested).
+No loop is unrolled (module option), which keeps the compilation short.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .common import gauss_point, shape_grad_ref, vec8d
+from .hex8 import GaussPointTerms, gauss_point_block_images, mean_dilatation_moduli, upper_pair
+from .hyperelastic import MaterialParams
+
+wp.set_module_options({"max_unroll": 1})
+
+mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
+mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
+mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights of Gauss point g
+
+
+@wp.kernel(enable_backward=False)
+def element_stiffness_per_element(
+    director: wp.array(dtype=wp.vec3d),
+    mat: MaterialParams,
+    terms: wp.array2d(dtype=GaussPointTerms),
+    element_blocks: wp.array2d(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+):
+    """Add all 64 stiffness blocks of element e (uN/um) to the block values, as element_stiffness does."""
+    e = wp.tid()
+    n = director[e]
+    moduli = mean_dilatation_moduli(terms, e, mat)
+    G = mat643d()
+    FG = mat643d()
+    QG = mat643d()
+    Fs = mat243d()
+    W = mat88d()
+    for g in range(8):
+        t = terms[e, g]
+        xi = gauss_point(g)
+        W[g] = t.weights
+        for r in range(3):
+            Fs[3 * g + r] = wp.vec3d(t.F[r, 0], t.F[r, 1], t.F[r, 2])
+        for a in range(8):
+            ga = t.shape_map @ shape_grad_ref(a, xi)
+            G[8 * g + a] = ga
+            FG[8 * g + a] = t.F @ ga
+            QG[8 * g + a] = t.cof @ ga
+    for pair in range(36):
+        ab = upper_pair(pair)
+        a = ab[0]
+        b = ab[1]
+        blk = wp.mat33d()
+        GvA = wp.vec3d()
+        GvB = wp.vec3d()
+        for g in range(8):
+            w = vec8d(W[g])
+            F = wp.matrix_from_rows(Fs[3 * g], Fs[3 * g + 1], Fs[3 * g + 2])
+            ia = 8 * g + a
+            ib = 8 * g + b
+            blk += gauss_point_block_images(w, F, G[ia], FG[ia], QG[ia], G[ib], FG[ib], QG[ib], n, moduli[0])
+            GvA += w[6] * QG[ia]
+            GvB += w[6] * QG[ib]
+        blk += moduli[1] * wp.outer(GvA, GvB)
+        stored = type(values[0])(blk)
+        wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
+        if b > a:
+            wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
