@@ -28,12 +28,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp  # noqa: E402
 from common import print_table  # noqa: E402
 
-MODULES = ["lcewarp.kernels.hex8", "lcewarp.kernels.linalg", "lcewarp.kernels.optics", "lcewarp.kernels.isomerization",
-           "lcewarp.kernels.discrete"]
+MODULES = ["lcewarp.kernels.hex8", "lcewarp.kernels.coarsening", "lcewarp.kernels.linalg", "lcewarp.kernels.optics",
+           "lcewarp.kernels.isomerization", "lcewarp.kernels.discrete"]
 
 
 def instantiate_overloads() -> None:
     """Run a few steps of a small two-post scene on the CPU with each stiffness precision."""
+    from lcewarp.kernels import hex8
+    from lcewarp.multigrid import MultigridPreconditioner
     from lcewarp.runner import build
     from lcewarp.scene import load_scene
     from lcewarp.state import State
@@ -49,6 +51,13 @@ def instantiate_overloads() -> None:
         setup = build(scene, "cpu")
         state = State(setup.model)
         setup.simulation.step(state, 1.0)
+        # The CPU assembles one element per thread and forms the coarse operator from the blocks;
+        # CUDA uses the 36-thread stiffness and the elements route: instantiate those too.
+        solver, m = setup.simulation.solver, setup.model
+        wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
+                  inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks], outputs=[solver.values],
+                  device="cpu")
+        MultigridPreconditioner(solver, galerkin="elements")
 
 
 def ptxas_version(ptxas: str) -> tuple[int, int]:

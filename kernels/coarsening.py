@@ -9,7 +9,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ONE, gauss_point, hex_corner_sign, mat83d, shape_grad_ref, shape_value
+from .common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, shape_grad_ref, shape_value
 from .hex8 import GaussPointTerms, gauss_point_block, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
@@ -53,11 +53,10 @@ def coarse_cell_stiffness(
         so = hex_corner_sign(o)
         n = director[e]
         moduli = mean_dilatation_moduli(terms, e, mat)
-        free = mat83d()
         constrained = int(0)
         for a in range(8):
-            free[a] = wp.vec3d(ONE, ONE, ONE) - fixed[hexes[e, a]]
-            if free[a, 0] * free[a, 1] * free[a, 2] < ONE:
+            m = fixed[hexes[e, a]]
+            if m[0] + m[1] + m[2] > ZERO:
                 constrained = 1
         GvA = wp.vec3d()
         GvB = wp.vec3d()
@@ -76,13 +75,14 @@ def coarse_cell_stiffness(
                 rA = wp.mat33d()
                 rB = wp.mat33d()
                 for a in range(8):
+                    free = wp.vec3d(ONE, ONE, ONE) - fixed[hexes[e, a]]
                     corner = HALF * (hex_corner_sign(a) + so)
                     ga = shape_grad_ref(a, xi)
                     wA = shape_value(A, corner)
                     wB = shape_value(B, corner)
                     for c in range(3):
-                        rA[c] = rA[c] + (wA * free[a, c]) * ga
-                        rB[c] = rB[c] + (wB * free[a, c]) * ga
+                        rA[c] = rA[c] + (wA * free[c]) * ga
+                        rB[c] = rB[c] + (wB * free[c]) * ga
                 for c in range(3):
                     GvA[c] = GvA[c] + t.weights[6] * (t.cof @ (t.shape_map @ rA[c]))[c]
                     GvB[c] = GvB[c] + t.weights[6] * (t.cof @ (t.shape_map @ rB[c]))[c]
