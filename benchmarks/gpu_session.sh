@@ -11,7 +11,7 @@
 #   bash benchmarks/gpu_session.sh light OUT         # bench_light 1/16/400 posts, march and recursion
 #   bash benchmarks/gpu_session.sh showcase OUT      # 400-post showcase (6 um, 120 s lit + 120 s dark), pictures to OUT
 #   bash benchmarks/gpu_session.sh target OUT        # the same at 3 um, dt = 1 s, no USD: issue 5's 5-minute target
-#   bash benchmarks/gpu_session.sh lightdiag OUT     # the light in a run against bench_light (the 908 ms puzzle)
+#   bash benchmarks/gpu_session.sh lightdiag OUT     # the light in a run, step by step, against bench_light
 #   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
@@ -70,9 +70,9 @@ target)
   T=${TARGET_T:-540} showcase_run target --set output.usd=false
   ;;
 lightdiag)
-  # Why the light took 908 ms per step inside bench_arrays at 400 posts on an H200 when bench_light's
-  # 400 posts take 25.6 ms: the run's case (circular posts, horizontal lamp, fresh material,
-  # self-shadowing off) step by step, then bench_light moved towards it one setting at a time.
+  # The run's light (circular posts, horizontal lamp, fresh material, self-shadowing off) step by
+  # step with its ray lengths, then bench_light moved towards it one setting at a time. Session 5
+  # found with it the grazing rays caught in zero-length cycles (563 ms instead of 29 ms on an H100).
   T=200 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle
