@@ -10,7 +10,7 @@ from typing import Any
 import warp as wp
 
 from .common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, shape_grad_ref, shape_value
-from .hex8 import GaussPointTerms, gauss_point_block, mean_dilatation_moduli, upper_pair
+from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
 wp.set_module_options({"max_unroll": 1})
@@ -98,7 +98,4 @@ def coarse_cell_stiffness(
     for c1 in range(3):
         for c2 in range(3):
             blk[c1, c2] = blk[c1, c2] * freeA[c1] * freeB[c2]
-    stored = type(coarse_values[0])(blk)
-    wp.atomic_add(coarse_values, coarse_element_blocks[C, 8 * A + B], stored)
-    if B > A:
-        wp.atomic_add(coarse_values, coarse_element_blocks[C, 8 * B + A], wp.transpose(stored))
+    add_block_pair(coarse_values, coarse_element_blocks, C, A, B, blk)

@@ -280,6 +280,17 @@ def gauss_point_block_images(
     )
 
 
+@wp.func
+def add_block_pair(values: wp.array(dtype=Any), element_blocks: wp.array2d(dtype=wp.int32), e: int, a: int, b: int,
+                   blk: wp.mat33d):
+    """Add block (a, b), a <= b, of element e to the block values and, for a < b, its transpose at
+    (b, a): rounded once to the storage type (mat33d or mat33f), so the stored matrix is symmetric."""
+    stored = type(values[0])(blk)
+    wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
+    if b > a:
+        wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
+
+
 @wp.kernel(enable_backward=False)
 def element_stiffness(
     director: wp.array(dtype=wp.vec3d),
@@ -315,10 +326,7 @@ def element_stiffness(
         GvA += t.weights[6] * (t.cof @ gA)
         GvB += t.weights[6] * (t.cof @ gB)
     blk += moduli[1] * wp.outer(GvA, GvB)
-    stored = type(values[0])(blk)
-    wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
-    if b > a:
-        wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
+    add_block_pair(values, element_blocks, e, a, b, blk)
 
 
 @wp.kernel(enable_backward=False)

@@ -12,7 +12,7 @@ from typing import Any
 import warp as wp
 
 from .common import gauss_point, shape_grad_ref, vec8d
-from .hex8 import GaussPointTerms, gauss_point_block_images, mean_dilatation_moduli, upper_pair
+from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block_images, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
 wp.set_module_options({"max_unroll": 1})
@@ -66,7 +66,4 @@ def element_stiffness_per_element(
             GvA += w[6] * QG[ia]
             GvB += w[6] * QG[ib]
         blk += moduli[1] * wp.outer(GvA, GvB)
-        stored = type(values[0])(blk)
-        wp.atomic_add(values, element_blocks[e, 8 * a + b], stored)
-        if b > a:
-            wp.atomic_add(values, element_blocks[e, 8 * b + a], wp.transpose(stored))
+        add_block_pair(values, element_blocks, e, a, b, blk)
