@@ -225,10 +225,7 @@ def march_optical_depth(
                 depth += attenuation[element] * wp.float64(t)
                 p = p + t * w
                 steps += 1
-                if t < offset:
-                    stalls += 1
-                else:
-                    stalls = 0
+                stalls = wp.where(t < offset, stalls + 1, 0)
                 previous = element
                 element = face_neighbors[element, int(hit[1])]
         else:
@@ -240,10 +237,7 @@ def march_optical_depth(
                 break
             p = start + q.t * w
             steps += 1
-            if q.t < offset:
-                stalls += 1
-            else:
-                stalls = 0
+            stalls = wp.where(q.t < offset, stalls + 1, 0)
             previous = -1
             same = triangle_structure[q.face] == node_structure[i]
             if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
