@@ -80,7 +80,8 @@ mat83f = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
 
 @wp.func
 def element_exit(
-    corners_of: wp.array2d(dtype=wp.vec3),
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
     face_neighbors: wp.array2d(dtype=wp.int32),
     e: int,
     origin: wp.vec3,
@@ -93,11 +94,10 @@ def element_exit(
     `previous`, the hex the ray came from (-1: none): on a deformed, warped face shared by two hexes
     the two sides split the quad along different diagonals, and a ray grazing it could otherwise
     pass back and forth at zero length. t = -1 if none."""
-    # The 8 corners are read once (each is shared by three faces), from the element-major copy
-    # (hex_corner_points): one contiguous 96-byte row instead of 8 gathers through hexes.
+    # The 8 corners are gathered once (each is shared by three faces).
     corners = mat83f()
     for k in range(8):
-        corners[k] = corners_of[e, k]
+        corners[k] = points[hexes[e, k]]
     best_t = float(-1.0)
     best_face = float(-1.0)
     tol = float(1.0e-5)
@@ -171,7 +171,6 @@ def first_element(
 def march_optical_depth(
     points: wp.array(dtype=wp.vec3),
     hexes: wp.array2d(dtype=wp.int32),
-    corners_of: wp.array2d(dtype=wp.vec3),
     face_neighbors: wp.array2d(dtype=wp.int32),
     node_element_offsets: wp.array(dtype=wp.int32),
     node_elements: wp.array(dtype=wp.int32),
@@ -215,7 +214,7 @@ def march_optical_depth(
             p = p + skip * w
             stalls = 0
         if element >= 0:
-            hit = element_exit(corners_of, face_neighbors, element, p, w, previous)
+            hit = element_exit(points, hexes, face_neighbors, element, p, w, previous)
             t = hit[0]
             if t < 0.0:
                 element = -1  # degenerate crossing: continue from here as if outside
@@ -272,7 +271,6 @@ def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x:
 def upstream_system(
     points: wp.array(dtype=wp.vec3),
     hexes: wp.array2d(dtype=wp.int32),
-    corners_of: wp.array2d(dtype=wp.vec3),
     face_neighbors: wp.array2d(dtype=wp.int32),
     node_element_offsets: wp.array(dtype=wp.int32),
     node_elements: wp.array(dtype=wp.int32),
@@ -308,7 +306,7 @@ def upstream_system(
     source[i] = wp.float64(0.0)
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     if element >= 0:
-        hit = element_exit(corners_of, face_neighbors, element, p, w, -1)
+        hit = element_exit(points, hexes, face_neighbors, element, p, w, -1)
         t = hit[0]
         if t > 0.0:
             f = int(hit[1])
@@ -392,13 +390,6 @@ def accumulate_intensity(
     """intensity += I0 exp(-tau) (mW/cm^2)."""
     i = wp.tid()
     intensity[i] = intensity[i] + incident * wp.exp(-optical_depth[i])
-
-
-@wp.kernel(enable_backward=False)
-def hex_corner_points(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), corners_of: wp.array2d(dtype=wp.vec3)):
-    """corners_of[e, k] = points[hexes[e, k]]: the march's element-major copy of the float32 positions."""
-    e, k = wp.tid()
-    corners_of[e, k] = points[hexes[e, k]]
 
 
 @wp.kernel(enable_backward=False)

@@ -125,7 +125,6 @@ class LightTransport:
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
-            self.corners = wp.zeros((e, 8), dtype=wp.vec3)  # element-major copy of points for the march
             if transport == "recursion":
                 self.upstream = wp.zeros((n, 4), dtype=wp.int32)
                 self.coefficient = wp.zeros((n, 4), dtype=wp.float64)
@@ -158,8 +157,6 @@ class LightTransport:
         )
         self.kernel_launches["attenuation"] += 1
         wp.launch(optics.boundary_points_f32, dim=m.node_count, inputs=[state.positions], outputs=[self.points], device=m.device)
-        wp.launch(optics.hex_corner_points, dim=(m.element_count, 8), inputs=[self.points, m.hexes], outputs=[self.corners],
-                  device=m.device)
         if self.bvh is not None:
             self.bvh.refit()
             self.kernel_launches["refit"] += 1
@@ -180,7 +177,7 @@ class LightTransport:
                 optics.march_optical_depth,
                 dim=m.node_count,
                 inputs=[
-                    self.points, m.hexes, self.corners, m.face_neighbors, m.node_element_offsets, m.node_elements,
+                    self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
                     m.node_element_corner, self.attenuation, self.bvh.id if self.bvh is not None else 0,
                     int(self.bvh is not None), m.triangle_element, m.triangle_structure, m.structure_of_node,
                     int(self.inter_shadowing), int(self.self_shadowing), wp.vec3(*self.lights[k].toward_light),
@@ -202,8 +199,7 @@ class LightTransport:
             optics.upstream_system,
             dim=m.node_count,
             inputs=[
-                self.points, m.hexes, self.corners, m.face_neighbors, m.node_element_offsets, m.node_elements,
-                m.node_element_corner,
+                self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
                 self.attenuation, self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
                 m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
                 wp.vec3(*self.lights[k].toward_light), float(self.offset),

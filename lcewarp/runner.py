@@ -114,8 +114,8 @@ def build(scene: Scene, device: str | None = None) -> Setup:
 
 # Device memory per hex and per node of the model and solver (bytes), measured from the arrays
 # they allocate (float64 mechanics): stiffness blocks and the per-Gauss-point stiffness factors
-# (8 x 280 bytes, EquilibriumSolver.gauss_terms) dominate; the light keeps 8 float32 corners per hex.
-BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4 + 8 * 280 + 8 * 12
+# (8 x 280 bytes, EquilibriumSolver.gauss_terms) dominate.
+BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4 + 8 * 280
 BYTES_PER_NODE = 27 * 72 + 20 * 24 + 72 + 64
 
 

@@ -378,9 +378,9 @@ def test_upstream_recursion_shadows_like_the_march(device):
 
 
 @wp.kernel(enable_backward=False)
-def _exit_of(corners: wp.array2d(dtype=wp.vec3), face_neighbors: wp.array2d(dtype=wp.int32), e: int, origin: wp.vec3,
-             direction: wp.vec3, previous: int, out: wp.array(dtype=wp.vec2)):
-    out[0] = optics.element_exit(corners, face_neighbors, e, origin, direction, previous)
+def _exit_of(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), face_neighbors: wp.array2d(dtype=wp.int32),
+             e: int, origin: wp.vec3, direction: wp.vec3, previous: int, out: wp.array(dtype=wp.vec2)):
+    out[0] = optics.element_exit(points, hexes, face_neighbors, e, origin, direction, previous)
 
 
 def test_march_never_exits_back_into_the_hex_it_came_from(device):
@@ -389,15 +389,14 @@ def test_march_never_exits_back_into_the_hex_it_came_from(device):
     against grazing rays passing back and forth at zero length on warped faces)."""
     cells = np.ones((2, 1, 1), dtype=bool)
     model = Model(build_hex_mesh([StructureCells(cells, np.zeros(3), 3.0, np.array([0.0, 0.0, 1.0]))]), device=device)
-    light = LightTransport(model, [DirectionalLight((1.0, 0.0, 0.0), 1.0)], shadowing=False)
-    light.optical_depths(State(model), [0])  # fills the element-major corners
+    light = LightTransport(model, [DirectionalLight((1.0, 0.0, 0.0), 1.0)], shadowing=False)  # its float32 points
     hexes = model.mesh.hexes
     second = int(np.argmax(model.mesh.rest_positions[hexes[:, 0], 0]))  # the hex at x in [3, 6]
     first = 1 - second
     out = wp.zeros(1, dtype=wp.vec2, device=device)
     results = []
     for previous in (-1, first):
-        wp.launch(_exit_of, dim=1, inputs=[light.corners, model.face_neighbors, second, wp.vec3(3.0, 1.5, 1.5),
+        wp.launch(_exit_of, dim=1, inputs=[light.points, model.hexes, model.face_neighbors, second, wp.vec3(3.0, 1.5, 1.5),
                                            wp.vec3(-1.0, 0.0, 0.0), previous, out], device=device)
         results.append(out.numpy()[0].copy())
     t, face = results[0]
