@@ -13,6 +13,7 @@
 #   bash benchmarks/gpu_session.sh target OUT        # the same at 3 um, dt = 1 s, no USD: issue 5's 5-minute target
 #   bash benchmarks/gpu_session.sh lightdiag OUT     # the light in a run, step by step, against bench_light
 #   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
+#   bash benchmarks/gpu_session.sh lightprofile OUT  # light_profile 400 posts (kernel by kernel, BVH settings), bvh_check
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
 stage=$1; out=$2
@@ -39,6 +40,11 @@ mech400)
   ;;
 peers)
   peers=$3
+  # torch is on the GPU machine; torch-fem and pyamg come as wheels in PEERS (pip download --no-deps).
+  if ls "$peers"/*.whl >/dev/null 2>&1; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$peers"/*.whl 2>&1 | tail -2
+    export PYTHONPATH="$HOME/peers-site:$PYTHONPATH"
+  fi
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
   PYTHONPATH="$peers/gpu-stubs:$PYTHONPATH" T=90 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
   T=120 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
@@ -78,6 +84,11 @@ lightdiag)
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing --bvh sah
+  ;;
+lightprofile)
+  T=240 run python3 benchmarks/light_profile.py --device cuda --posts 400
+  T=60 run python3 benchmarks/bvh_check.py --device cuda
+  T=120 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \

@@ -188,6 +188,7 @@ def march_optical_depth(
     offset: float,
     optical_depth: wp.array(dtype=wp.float64),
     path_steps: wp.array(dtype=wp.int32),
+    bvh_queries: wp.array(dtype=wp.int32),
 ):
     """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
 
@@ -196,7 +197,8 @@ def march_optical_depth(
     float64. offset (um) moves the start of a BVH query off the surface just left; path_steps
     counts the hexes and BVH hits of each ray. A BVH hit on another structure is followed only
     with inter_shadowing, a hit on the ray's own structure only with self_shadowing; a hit that
-    is not followed is passed through (the query restarts beyond it).
+    is not followed is passed through (the query restarts beyond it). path_steps counts the hexes
+    and bvh_queries the BVH ray casts (hits and the final miss) of each ray: what the march costs.
     """
     i = wp.tid()
     w = toward_light
@@ -204,10 +206,11 @@ def march_optical_depth(
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     depth = wp.float64(0.0)
     steps = int(0)
+    queries = int(0)
     stalls = int(0)
     skip = STALL_SKIP * offset
     previous = int(-1)
-    while steps < MAX_MARCH_STEPS and depth < max_optical_depth:
+    while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
         if stalls >= MAX_STALLS:
             if element >= 0:
                 depth += attenuation[element] * wp.float64(skip)
@@ -232,10 +235,10 @@ def march_optical_depth(
                 break
             start = p + offset * w
             q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
+            queries += 1
             if not q.result:
                 break
             p = start + q.t * w
-            steps += 1
             stalls = wp.where(q.t < offset, stalls + 1, 0)
             previous = -1
             same = triangle_structure[q.face] == node_structure[i]
@@ -243,6 +246,7 @@ def march_optical_depth(
                 element = triangle_element[q.face]
     optical_depth[i] = depth
     path_steps[i] = steps
+    bvh_queries[i] = queries
 
 
 @wp.func

@@ -121,7 +121,9 @@ class LightTransport:
         with wp.ScopedDevice(model.device):
             self.attenuation = wp.zeros(e, dtype=wp.float64)
             self.optical_depth = [wp.zeros(n, dtype=wp.float64) for _ in self.lights]
+            # The last march's hexes and BVH casts per ray (its cost; see benchmarks/light_profile.py).
             self.path_steps = wp.zeros(n, dtype=wp.int32)
+            self.bvh_queries = wp.zeros(n, dtype=wp.int32)
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
@@ -173,21 +175,22 @@ class LightTransport:
                 self._solve_recursion(k)
                 self._fresh[k] = True
                 continue
-            wp.launch(
-                optics.march_optical_depth,
-                dim=m.node_count,
-                inputs=[
-                    self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
-                    m.node_element_corner, self.attenuation, self.bvh.id if self.bvh is not None else 0,
-                    int(self.bvh is not None), m.triangle_element, m.triangle_structure, m.structure_of_node,
-                    int(self.inter_shadowing), int(self.self_shadowing), wp.vec3(*self.lights[k].toward_light),
-                    float(self.max_optical_depth), float(self.offset),
-                ],
-                outputs=[self.optical_depth[k], self.path_steps],
-                device=m.device,
-            )
+            wp.launch(optics.march_optical_depth, dim=m.node_count, inputs=self.march_inputs(k),
+                      outputs=[self.optical_depth[k], self.path_steps, self.bvh_queries], device=m.device)
             self.kernel_launches["march"] += 1
             self._fresh[k] = True
+
+    def march_inputs(self, k: int, use_bvh: bool | None = None) -> list:
+        """The inputs of kernels/optics.py march_optical_depth for light k (use_bvh=False: rays end
+        where they leave their structure, for profiling)."""
+        m = self.model
+        use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
+        return [
+            self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
+            self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
+            m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
+            wp.vec3(*self.lights[k].toward_light), float(self.max_optical_depth), float(self.offset),
+        ]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
         """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last
