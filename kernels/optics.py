@@ -54,28 +54,61 @@ def element_attenuation(
     attenuation[e] = inverse_beer_length * s * wp.float64(0.125)
 
 
-@wp.func
-def ray_triangle_t(origin: wp.vec3, direction: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, tol: float) -> float:
-    """Ray parameter of the crossing with triangle abc (barycentric tolerance tol), or -1."""
-    e1 = b - a
-    e2 = c - a
-    pvec = wp.cross(direction, e2)
-    det = wp.dot(e1, pvec)
-    if wp.abs(det) <= 1.0e-6 * wp.length(e1) * wp.length(e2):
-        return -1.0  # ray parallel to the triangle's plane
-    inv = 1.0 / det
-    s = origin - a
-    u = wp.dot(s, pvec) * inv
-    if u < -tol or u > 1.0 + tol:
-        return -1.0
-    qvec = wp.cross(s, e1)
-    v = wp.dot(direction, qvec) * inv
-    if v < -tol or u + v > 1.0 + tol:
-        return -1.0
-    return wp.dot(e2, qvec) * inv
-
-
 mat83f = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
+
+
+@wp.struct
+class RaySpace:
+    """A fixed ray direction's shear to ray space (Woop, Benthin and Wald, JCGT 2013): the
+    direction's largest axis kz becomes the ray axis, kx and ky the image plane (swapped where
+    d[kz] < 0, which keeps the handedness); shear = (d[kx]/d[kz], d[ky]/d[kz], 1/d[kz]).
+    Built once per light on the host (ray_space in lcewarp/light.py)."""
+
+    kx: int
+    ky: int
+    kz: int
+    shear: wp.vec3
+
+
+@wp.func
+def to_ray_space(x: wp.vec3, origin: wp.vec3, ray: RaySpace) -> wp.vec3:
+    """x relative to the ray origin, sheared so that the ray is the +z axis: a point is on the
+    ray iff its first two coordinates vanish, and the third is then its ray parameter."""
+    a = x - origin
+    return wp.vec3(a[ray.kx] - ray.shear[0] * a[ray.kz], a[ray.ky] - ray.shear[1] * a[ray.kz], ray.shear[2] * a[ray.kz])
+
+
+@wp.func
+def edge_function(corners: mat83f, i: int, j: int) -> float:
+    """2D cross product of ray-space corners i and j, always evaluated in the order (min, max):
+    edge_function(j, i) is then exactly -edge_function(i, j), so the two triangles on either side of
+    an edge see the ray on opposite sides of it, never on neither (watertight), and a ray exactly
+    through the edge (value 0) crosses both."""
+    lo = wp.min(i, j)
+    hi = wp.max(i, j)
+    v = corners[lo, 0] * corners[hi, 1] - corners[lo, 1] * corners[hi, 0]
+    return wp.where(i < j, v, -v)
+
+
+@wp.func
+def exit_triangle_t(corners: mat83f, a: int, b: int, c: int) -> float:
+    """Ray parameter where the ray leaves through triangle (a, b, c) of ray-space corners
+    (outward normal along the ray), or -1e30 if it does not cross it or the triangle faces
+    against or along the ray. A ray through an edge or a vertex crosses every triangle there.
+
+    The edge functions u, v, w of an exit triangle are <= 0 where the ray crosses it; up to
+    1e-5 of their sum is let through, as the march's origin (the last exit point, rounded to
+    float32) can sit a rounding error outside the hex it enters: without this a ray along a face
+    or through an edge would miss its exit."""
+    u = edge_function(corners, c, b)
+    v = edge_function(corners, a, c)
+    w = edge_function(corners, b, a)
+    det = u + v + w
+    if det >= 0.0:  # faces against the ray (det > 0) or contains it (det = 0)
+        return -1.0e30
+    if wp.max(u, wp.max(v, w)) > 1.0e-5 * (wp.abs(u) + wp.abs(v) + wp.abs(w)):
+        return -1.0e30
+    return (u * corners[a, 2] + v * corners[b, 2] + w * corners[c, 2]) / det
 
 
 @wp.func
@@ -85,40 +118,37 @@ def element_exit(
     face_neighbors: wp.array2d(dtype=wp.int32),
     e: int,
     origin: wp.vec3,
-    direction: wp.vec3,
+    ray: RaySpace,
     previous: int,
 ) -> wp.vec2:
-    """(t, face) where the ray leaves hex e: the farthest crossing with a face triangle whose
-    outward normal faces along the ray. Faces the ray enters through or runs along are never
-    exits, so a ray along an edge or through a corner cannot bounce back; nor is the face back to
-    `previous`, the hex the ray came from (-1: none): on a deformed, warped face shared by two hexes
-    the two sides split the quad along different diagonals, and a ray grazing it could otherwise
-    pass back and forth at zero length. t = -1 if none."""
-    # The 8 corners are gathered once (each is shared by three faces).
+    """(t, face) where the ray from origin leaves hex e: the farthest crossing with a face
+    triangle (each quad split along its 0-2 diagonal) whose outward normal faces along the ray.
+    Faces the ray enters through or runs along are never exits, so a ray along an edge or through a
+    corner cannot bounce back; nor is the face back to `previous`, the hex the ray came from (-1:
+    none): on a deformed, warped face shared by two hexes the two sides split the quad along
+    different diagonals, and a ray grazing it could otherwise pass back and forth at zero length.
+    t = -1 if none; a crossing behind the origin within round-off counts as t = 0.
+
+    The crossings are found in ray space with edge functions shared between the triangles of the
+    hex (watertight: a ray from inside always finds its exit); the 8 corners are gathered and
+    transformed once per hex (each is shared by three faces)."""
     corners = mat83f()
     for k in range(8):
-        corners[k] = points[hexes[e, k]]
-    best_t = float(-1.0)
+        corners[k] = to_ray_space(points[hexes[e, k]], origin, ray)
+    best_t = float(-1.0e30)
     best_face = float(-1.0)
-    tol = float(1.0e-5)
     for f in range(6):
         if previous >= 0 and face_neighbors[e, f] == previous:
             continue
-        p0 = corners[FACE_NODES[f, 0]]
-        p1 = corners[FACE_NODES[f, 1]]
-        p2 = corners[FACE_NODES[f, 2]]
-        p3 = corners[FACE_NODES[f, 3]]
-        t = float(-1.0)
-        if wp.dot(wp.cross(p1 - p0, p2 - p0), direction) > 0.0:
-            t = wp.max(t, ray_triangle_t(origin, direction, p0, p1, p2, tol))
-        if wp.dot(wp.cross(p2 - p0, p3 - p0), direction) > 0.0:
-            t = wp.max(t, ray_triangle_t(origin, direction, p0, p2, p3, tol))
+        q0 = FACE_NODES[f, 0]
+        q2 = FACE_NODES[f, 2]
+        t = wp.max(exit_triangle_t(corners, q0, FACE_NODES[f, 1], q2), exit_triangle_t(corners, q0, q2, FACE_NODES[f, 3]))
         if t > best_t:
             best_t = t
             best_face = float(f)
-    if best_t > -1.0 and best_t < 0.0:
-        best_t = 0.0  # a crossing at the start point, within round-off
-    return wp.vec2(best_t, best_face)
+    if best_t <= -1.0e29:
+        return wp.vec2(-1.0, -1.0)
+    return wp.vec2(wp.max(best_t, 0.0), best_face)
 
 
 @wp.func
@@ -184,6 +214,7 @@ def march_optical_depth(
     inter_shadowing: int,
     self_shadowing: int,
     toward_light: wp.vec3,
+    ray: RaySpace,
     max_optical_depth: wp.float64,
     offset: float,
     optical_depth: wp.array(dtype=wp.float64),
@@ -217,7 +248,7 @@ def march_optical_depth(
             p = p + skip * w
             stalls = 0
         if element >= 0:
-            hit = element_exit(points, hexes, face_neighbors, element, p, w, previous)
+            hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
             t = hit[0]
             if t < 0.0:
                 element = -1  # degenerate crossing: continue from here as if outside
@@ -288,6 +319,7 @@ def upstream_system(
     inter_shadowing: int,
     self_shadowing: int,
     toward_light: wp.vec3,
+    ray: RaySpace,
     offset: float,
     upstream: wp.array2d(dtype=wp.int32),
     coefficient: wp.array2d(dtype=wp.float64),
@@ -310,7 +342,7 @@ def upstream_system(
     source[i] = wp.float64(0.0)
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     if element >= 0:
-        hit = element_exit(points, hexes, face_neighbors, element, p, w, -1)
+        hit = element_exit(points, hexes, face_neighbors, element, p, ray, -1)
         t = hit[0]
         if t > 0.0:
             f = int(hit[1])

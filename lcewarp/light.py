@@ -74,6 +74,19 @@ def lamp_pair(direction, intensity: float, half_angle: float = 1.0, on=None, nam
     return out
 
 
+def ray_space(toward_light) -> optics.RaySpace:
+    """The shear of kernels/optics.py RaySpace for rays along `toward_light` (unit 3-vector)."""
+    d = np.asarray(toward_light, dtype=np.float64)
+    kz = int(np.argmax(np.abs(d)))
+    kx, ky = (kz + 1) % 3, (kz + 2) % 3
+    if d[kz] < 0.0:
+        kx, ky = ky, kx
+    ray = optics.RaySpace()
+    ray.kx, ray.ky, ray.kz = kx, ky, kz
+    ray.shear = wp.vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz])
+    return ray
+
+
 class LightTransport:
     """Intensity (mW/cm^2) at every node from every light, through the deformed mesh.
 
@@ -142,6 +155,7 @@ class LightTransport:
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
+        self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
         self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "recursion": 0}
 
     def invalidate(self) -> None:
@@ -189,7 +203,7 @@ class LightTransport:
             self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
             self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
-            wp.vec3(*self.lights[k].toward_light), float(self.max_optical_depth), float(self.offset),
+            wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
         ]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
@@ -205,7 +219,7 @@ class LightTransport:
                 self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
                 self.attenuation, self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
                 m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
-                wp.vec3(*self.lights[k].toward_light), float(self.offset),
+                wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.offset),
             ],
             outputs=[self.upstream, self.coefficient, self.source],
             device=m.device,

@@ -8,7 +8,7 @@ import warp as wp
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
 from lcewarp.kernels import optics
-from lcewarp.light import DirectionalLight, LightTransport, lamp_pair
+from lcewarp.light import DirectionalLight, LightTransport, lamp_pair, ray_space
 from lcewarp.material import CIS_HALF_LIVES, Material
 from lcewarp.model import Model
 from lcewarp.observables import TopFaces
@@ -385,8 +385,8 @@ def test_upstream_recursion_shadows_like_the_march(device):
 
 @wp.kernel(enable_backward=False)
 def _exit_of(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), face_neighbors: wp.array2d(dtype=wp.int32),
-             e: int, origin: wp.vec3, direction: wp.vec3, previous: int, out: wp.array(dtype=wp.vec2)):
-    out[0] = optics.element_exit(points, hexes, face_neighbors, e, origin, direction, previous)
+             e: int, origin: wp.vec3, ray: optics.RaySpace, previous: int, out: wp.array(dtype=wp.vec2)):
+    out[0] = optics.element_exit(points, hexes, face_neighbors, e, origin, ray, previous)
 
 
 def test_march_never_exits_back_into_the_hex_it_came_from(device):
@@ -403,8 +403,63 @@ def test_march_never_exits_back_into_the_hex_it_came_from(device):
     results = []
     for previous in (-1, first):
         wp.launch(_exit_of, dim=1, inputs=[light.points, model.hexes, model.face_neighbors, second, wp.vec3(3.0, 1.5, 1.5),
-                                           wp.vec3(-1.0, 0.0, 0.0), previous, out], device=device)
+                                           ray_space((-1.0, 0.0, 0.0)), previous, out], device=device)
         results.append(out.numpy()[0].copy())
     t, face = results[0]
     assert t == pytest.approx(0.0, abs=1e-6) and model.face_neighbors.numpy()[second, int(face)] == first
     assert results[1][0] == -1.0
+
+
+def _farthest_exit_reference(corners, origin, direction):
+    """float64 Moller-Trumbore over the 12 face triangles of one hex: the farthest crossing of a
+    triangle whose outward normal faces along the ray, and its face (independent of the kernel)."""
+    best = (-1.0, -1)
+    for f, (q0, q1, q2, q3) in enumerate(np.array(optics.FACE_NODES).reshape(6, 4)):
+        for a, b, c in ((q0, q1, q2), (q0, q2, q3)):
+            A, B, C = corners[a], corners[b], corners[c]
+            if np.dot(np.cross(B - A, C - A), direction) <= 0.0:
+                continue
+            e1, e2 = B - A, C - A
+            p = np.cross(direction, e2)
+            det = np.dot(e1, p)
+            s = origin - A
+            u = np.dot(s, p) / det
+            q = np.cross(s, e1)
+            v = np.dot(direction, q) / det
+            if u >= 0 and v >= 0 and u + v <= 1:
+                t = np.dot(e2, q) / det
+                if t > best[0]:
+                    best = (t, f)
+    return best
+
+
+def test_element_exit_matches_moller_trumbore_on_distorted_hexes(device, rng):
+    """The ray-space exit (edge functions shared across the hex) gives the same farthest exit
+    crossing and face as a float64 Moller-Trumbore test of all 12 triangles, for random
+    directions from random points inside randomly distorted (warped, non-planar) hexes."""
+    cells = np.ones((1, 1, 1), dtype=bool)
+    mesh = build_hex_mesh([StructureCells(cells, np.zeros(3), 3.0, np.array([0.0, 0.0, 1.0]))])
+    model = Model(mesh, device=device)
+    rest = mesh.rest_positions[mesh.hexes[0]]
+    xi = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
+    out = wp.zeros(1, dtype=wp.vec2, device=device)
+    checked = 0
+    for trial in range(60):
+        corners = (rest + rng.uniform(-0.45, 0.45, rest.shape)).astype(np.float32).astype(np.float64)
+        points = np.array(mesh.rest_positions, dtype=np.float64)
+        points[mesh.hexes[0]] = corners
+        wp_points = wp.array(points.astype(np.float32), dtype=wp.vec3, device=device)
+        local = rng.uniform(-0.7, 0.7, 3)
+        shape = np.prod(1 + xi * local, axis=1) / 8.0
+        origin = (shape @ corners).astype(np.float32).astype(np.float64)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        wp.launch(_exit_of, dim=1, inputs=[wp_points, model.hexes, model.face_neighbors, 0, wp.vec3(*origin),
+                                           ray_space(direction), -1, out], device=device)
+        t, face = out.numpy()[0]
+        want_t, want_face = _farthest_exit_reference(corners, origin, direction)
+        assert want_t > 0.0
+        assert t == pytest.approx(want_t, abs=2e-5), trial
+        assert int(face) == want_face, trial
+        checked += 1
+    assert checked == 60
