@@ -86,6 +86,14 @@ lightdiag)
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing --bvh sah
   ;;
 lightprofile)
+  # OLD (optional): a `git archive <commit> lcewarp kernels benchmarks | gzip` of an earlier main, whose
+  # bench_light runs beside this one on the same card.
+  if [ -n "${OLD:-}" ] && [ -f "$OLD" ]; then
+    rm -rf "$HOME/old" "$HOME/oldpkg" && mkdir -p "$HOME/old" "$HOME/oldpkg" && tar -xzf "$OLD" -C "$HOME/old"
+    cp -r "$HOME/old/lcewarp" "$HOME/oldpkg/" && cp -r "$HOME/old/kernels" "$HOME/oldpkg/lcewarp/kernels"
+    PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=120 run python3 "$HOME/old/benchmarks/bench_light.py" --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
+  fi
+  T=120 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
   T=240 run python3 benchmarks/light_profile.py --device cuda --posts 400
   T=60 run python3 benchmarks/bvh_check.py --device cuda
   T=120 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"

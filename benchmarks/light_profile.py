@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
-from common import device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
+from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
 from lcewarp.kernels import optics  # noqa: E402
 from lcewarp.light import LightTransport, lamp_pair  # noqa: E402
@@ -89,6 +89,24 @@ def main():
         row(f"march, 1 light, block_dim {block_dim}", launch(optics.march_optical_depth, light.march_inputs(1), march_out, block_dim))
     row("intensity sum", launch(optics.accumulate_intensity, [light.optical_depth[1], 21.0], [state.intensity]))
     print_table("light update, one kernel at a time", rows)
+
+    # Roofline of the march: each hex step gathers the hex's 8 corner indices (32 B) and float32
+    # corners (96 B), its 6 face neighbours (24 B) and its attenuation (8 B); a BVH cast is counted
+    # apart. The gathered bytes per second against the measured copy bandwidth bound how far a
+    # layout change could take the march.
+    wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(1), outputs=march_out, device=device)
+    hex_steps = float(light.path_steps.numpy().sum())
+    casts_total = float(light.bvh_queries.numpy().sum())
+    march_s = timed(launch(optics.march_optical_depth, light.march_inputs(1), march_out), device, repeats=a.repeats)
+    bare_s = timed(launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device,
+                   repeats=a.repeats)
+    cast_s = casts_total / n * bare_s
+    bandwidth = copy_bandwidth(device, 256)
+    gathered = 160.0 * hex_steps / max(march_s - cast_s, 1e-9)
+    print(f"\nroofline (1 light): {hex_steps:.3g} hex steps and {casts_total:.3g} BVH casts in {1e3 * march_s:.2f} ms; "
+          f"the casts at the bare-cast rate would take {1e3 * cast_s:.2f} ms; the rest, {1e3 * (march_s - cast_s):.2f} ms, "
+          f"gathers {gathered / 1e9:.0f} GB/s at 160 B per hex step = {100 * gathered / bandwidth:.0f}% of the measured "
+          f"copy bandwidth ({bandwidth / 1e9:.0f} GB/s)")
 
     rows = []
     reference = light.optical_depth[1].numpy().copy()

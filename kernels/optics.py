@@ -225,8 +225,7 @@ def march_optical_depth(
 
     The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
     doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
-    float64. offset (um) moves the start of a BVH query off the surface just left; path_steps
-    counts the hexes and BVH hits of each ray. A BVH hit on another structure is followed only
+    float64. offset (um) moves the start of a BVH query off the surface just left. A BVH hit on another structure is followed only
     with inter_shadowing, a hit on the ray's own structure only with self_shadowing; a hit that
     is not followed is passed through (the query restarts beyond it). path_steps counts the hexes
     and bvh_queries the BVH ray casts (hits and the final miss) of each ray: what the march costs.
@@ -242,12 +241,14 @@ def march_optical_depth(
     skip = STALL_SKIP * offset
     previous = int(-1)
     while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
-        if stalls >= MAX_STALLS:
-            if element >= 0:
+        # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
+        # the rays of a GPU warp together: they cast into the BVH at the same time afterwards,
+        # instead of each ray's cast costing the whole warp at an iteration of its own.
+        while element >= 0 and steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
+            if stalls >= MAX_STALLS:
                 depth += attenuation[element] * wp.float64(skip)
-            p = p + skip * w
-            stalls = 0
-        if element >= 0:
+                p = p + skip * w
+                stalls = 0
             hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
             t = hit[0]
             if t < 0.0:
@@ -261,20 +262,23 @@ def march_optical_depth(
                 stalls = wp.where(t < offset, stalls + 1, 0)
                 previous = element
                 element = face_neighbors[element, int(hit[1])]
-        else:
-            if use_bvh == 0:
-                break
-            start = p + offset * w
-            q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
-            queries += 1
-            if not q.result:
-                break
-            p = start + q.t * w
-            stalls = wp.where(q.t < offset, stalls + 1, 0)
-            previous = -1
-            same = triangle_structure[q.face] == node_structure[i]
-            if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
-                element = triangle_element[q.face]
+        if element >= 0 or use_bvh == 0 or depth >= max_optical_depth or steps + queries >= MAX_MARCH_STEPS:
+            break
+        # In air: where does the ray strike material again?
+        if stalls >= MAX_STALLS:
+            p = p + skip * w
+            stalls = 0
+        start = p + offset * w
+        q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
+        queries += 1
+        if not q.result:
+            break
+        p = start + q.t * w
+        stalls = wp.where(q.t < offset, stalls + 1, 0)
+        previous = -1
+        same = triangle_structure[q.face] == node_structure[i]
+        if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
+            element = triangle_element[q.face]
     optical_depth[i] = depth
     path_steps[i] = steps
     bvh_queries[i] = queries
