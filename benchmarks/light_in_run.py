@@ -63,9 +63,10 @@ def main():
             light.update(state, float(k))
             wp.synchronize_device(device)
             best = min(best, time.perf_counter() - t0)
-        steps = light.path_steps.numpy()
-        print(f"t = {k} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH hits, last light) mean "
-              f"{steps.mean():.1f} max {steps.max()}; rays over 200 steps: {(steps > 200).sum()}", flush=True)
+        steps = light.path_steps.numpy() + light.bvh_queries.numpy()
+        print(f"t = {k} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH casts, last light) mean "
+              f"{steps.mean():.1f} max {steps.max()}, of which BVH casts mean {light.bvh_queries.numpy().mean():.2f}; "
+              f"rays over 200 steps: {(steps > 200).sum()}", flush=True)
         for name, mask in where.items():
             sub = steps[mask]
             print(f"    {name:14s}: {mask.sum():8d} nodes, steps mean {sub.mean():6.1f} max {sub.max():5d}, "
