@@ -81,6 +81,8 @@ def main():
                                          outputs=[light.attenuation], device=device))
     row("BVH refit", light.bvh.refit)
     row("march, 1 light", launch(optics.march_optical_depth, light.march_inputs(1), march_out))
+    if device == "cpu":
+        row("march, 1 light, one thread per core", lambda: light._march(1), f"{len(light._cpu_chunks())} threads")
     no_bvh = launch(optics.march_optical_depth, light.march_inputs(1, use_bvh=False), march_out)
     no_bvh()
     row("march without BVH, 1 light", no_bvh, f"hexes mean {light.path_steps.numpy().mean():.1f}: rays end where they leave their post")

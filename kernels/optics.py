@@ -217,6 +217,7 @@ def march_optical_depth(
     ray: RaySpace,
     max_optical_depth: wp.float64,
     offset: float,
+    first_node: int,
     optical_depth: wp.array(dtype=wp.float64),
     path_steps: wp.array(dtype=wp.int32),
     bvh_queries: wp.array(dtype=wp.int32),
@@ -229,8 +230,9 @@ def march_optical_depth(
     with inter_shadowing, a hit on the ray's own structure only with self_shadowing; a hit that
     is not followed is passed through (the query restarts beyond it). path_steps counts the hexes
     and bvh_queries the BVH ray casts (hits and the final miss) of each ray: what the march costs.
+    Thread k marches node first_node + k (the CPU splits the nodes between threads).
     """
-    i = wp.tid()
+    i = first_node + wp.tid()
     w = toward_light
     p = points[i]
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)

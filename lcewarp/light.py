@@ -9,6 +9,8 @@ over the boundary of every structure so that posts shadow each other and themsel
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,6 +158,7 @@ class LightTransport:
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
+        self._pool = None  # CPU threads of the march (created on first use)
         self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "recursion": 0}
 
     def invalidate(self) -> None:
@@ -189,14 +192,45 @@ class LightTransport:
                 self._solve_recursion(k)
                 self._fresh[k] = True
                 continue
-            wp.launch(optics.march_optical_depth, dim=m.node_count, inputs=self.march_inputs(k),
-                      outputs=[self.optical_depth[k], self.path_steps, self.bvh_queries], device=m.device)
+            self._march(k)
             self.kernel_launches["march"] += 1
             self._fresh[k] = True
 
-    def march_inputs(self, k: int, use_bvh: bool | None = None) -> list:
-        """The inputs of kernels/optics.py march_optical_depth for light k (use_bvh=False: rays end
-        where they leave their structure, for profiling)."""
+    def _march(self, k: int) -> None:
+        """Light k's optical depths by the march. On the CPU the nodes are split into one launch per
+        core, run from threads (a Warp CPU launch is one thread and releases the GIL; the rays are
+        independent and write disjoint entries)."""
+        m = self.model
+        outputs = [self.optical_depth[k], self.path_steps, self.bvh_queries]
+        chunks = self._cpu_chunks()
+        if len(chunks) <= 1:
+            wp.launch(optics.march_optical_depth, dim=m.node_count, inputs=self.march_inputs(k), outputs=outputs,
+                      device=m.device)
+            return
+
+        def launch(chunk):
+            first, count = chunk
+            wp.launch(optics.march_optical_depth, dim=count, inputs=self.march_inputs(k, first_node=first), outputs=outputs,
+                      device=m.device)
+
+        list(self._pool.map(launch, chunks))
+
+    def _cpu_chunks(self) -> list[tuple[int, int]]:
+        """(first node, count) of each CPU thread's share of the rays: one per available core,
+        at least 8,192 rays each; a single launch on CUDA."""
+        n = self.model.node_count
+        if self.model.device != "cpu":
+            return [(0, n)]
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        threads = max(1, min(cores, n // 8192))
+        if threads > 1 and self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lcewarp-march")
+        bounds = np.linspace(0, n, threads + 1).astype(int)
+        return [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+    def march_inputs(self, k: int, use_bvh: bool | None = None, first_node: int = 0) -> list:
+        """The inputs of kernels/optics.py march_optical_depth for light k, from node first_node
+        on (use_bvh=False: rays end where they leave their structure, for profiling)."""
         m = self.model
         use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
@@ -204,6 +238,7 @@ class LightTransport:
             self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
+            int(first_node),
         ]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
