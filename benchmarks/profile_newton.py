@@ -1,0 +1,138 @@
+"""Where a Newton solve's time goes: exclusive wall time of each phase of EquilibriumSolver
+(synchronized around every phase, so the sum is a little above an unprofiled solve).
+
+    python benchmarks/profile_newton.py --device cuda [--case peers|warm]
+
+peers: the peers' post from rest (bench_peers, plain element, n = 10); warm: one 30x30x150 um
+post re-solved after a small change of its cis field (the run's typical solve). Prints, per phase,
+calls and milliseconds per solve (median of the repeats), and what is left outside the phases
+(Python, host arithmetic, launches of the Newton loop itself).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+import warp as wp  # noqa: E402
+from common import device_line, print_table, setup  # noqa: E402
+
+from lcewarp.geometry import build_hex_mesh, post_structure  # noqa: E402
+from lcewarp.material import Material  # noqa: E402
+from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
+from lcewarp.model import Model  # noqa: E402
+from lcewarp.state import State  # noqa: E402
+
+PHASES = ("load_norm", "energy_gradient", "assemble_hessian", "solve_linear", "dot", "_precondition", "_trial",
+          "_line_search", "min_jacobian")
+
+
+def instrument(solver, device):
+    """Wrap the solver's phases; returns the dict of (calls, exclusive seconds) it fills."""
+    totals = defaultdict(lambda: [0, 0.0])
+    stack = []  # [name, start, seconds spent in nested phases]
+
+    def wrap(name, fn):
+        def timed(*args, **kwargs):
+            wp.synchronize_device(device)
+            stack.append([name, time.perf_counter(), 0.0])
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                wp.synchronize_device(device)
+                _, t0, nested = stack.pop()
+                spent = time.perf_counter() - t0
+                totals[name][0] += 1
+                totals[name][1] += spent - nested
+                if stack:
+                    stack[-1][2] += spent
+        return timed
+
+    for name in PHASES:
+        setattr(solver, name, wrap(name, getattr(solver, name)))
+    return totals
+
+
+def peers_case(device):
+    n, voxel = 10, 3.0
+    mesh = build_hex_mesh([post_structure("square", n * voxel, 5 * n * voxel, voxel)])
+    force = np.zeros((mesh.node_count, 3))
+    np.add.at(force[:, 0], mesh.hexes.ravel(), 3.4e7 * 10 / n * 1e-12 * voxel**3 / 8)
+    material = Material(Im=math.inf, volumetric="quadratic", alpha_ratio=0.0, locking_free=False)
+    model = Model(mesh, material, device=device, external_force=force)
+    solver = EquilibriumSolver(model)
+    return solver, lambda: State(model)
+
+
+def warm_case(device):
+    mesh = build_hex_mesh([post_structure("square", 30.0, 150.0, 3.0)])
+    model = Model(mesh, device=device)
+    solver = EquilibriumSolver(model, SolverOptions(rtol=1e-6))
+    x = mesh.rest_positions
+    cis = np.clip((x[:, 0] + 15.0) / 30.0, 0, 1) * 0.05  # a lit side: the post bends
+    state = State(model, trans_fraction=1.0 - cis)
+    solver.solve(state)
+    shifted = 1.0 - 1.1 * cis  # the next step's small change
+
+    def fresh():
+        s = State(model, trans_fraction=shifted)
+        wp.copy(s.positions, state.positions)
+        return s
+    return solver, fresh
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="auto")
+    p.add_argument("--case", default="peers", choices=["peers", "warm"])
+    p.add_argument("--repeats", type=int, default=3)
+    a = p.parse_args()
+    device = setup(a.device)
+    print(device_line(device))
+    solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)
+    solver.solve(make_state())  # compile, capture the PCG graphs
+    plain = []
+    for _ in range(a.repeats):
+        s = make_state()
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        report = solver.solve(s)
+        wp.synchronize_device(device)
+        plain.append(time.perf_counter() - t0)
+    totals = instrument(solver, device)
+    walls = []
+    per_run = []
+    for _ in range(a.repeats):
+        s = make_state()
+        before = {k: list(v) for k, v in totals.items()}
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        solver.solve(s)
+        wp.synchronize_device(device)
+        walls.append(time.perf_counter() - t0)
+        per_run.append({k: (v[0] - before.get(k, [0, 0.0])[0], v[1] - before.get(k, [0, 0.0])[1]) for k, v in totals.items()})
+    k = int(np.argsort(walls)[len(walls) // 2])
+    run = per_run[k]
+    rows = [{"phase": name, "calls": c, "ms": f"{1e3 * s:.2f}", "% of profiled": f"{100 * s / walls[k]:.0f}"}
+            for name, (c, s) in sorted(run.items(), key=lambda kv: -kv[1][1])]
+    outside = walls[k] - sum(s for _, s in run.values())
+    rows.append({"phase": "outside the phases", "calls": "", "ms": f"{1e3 * outside:.2f}", "% of profiled": f"{100 * outside / walls[k]:.0f}"})
+    print_table(f"{a.case}: {report.newton_iterations} Newton / {report.cg_iterations} PCG; unprofiled solve "
+                f"{1e3 * statistics.median(plain):.1f} ms, profiled {1e3 * walls[k]:.1f} ms ({model_line(solver)})", rows)
+
+
+def model_line(solver) -> str:
+    m = solver.model
+    return f"{m.node_count} nodes, {m.element_count} hexes"
+
+
+if __name__ == "__main__":
+    main()
