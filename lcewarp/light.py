@@ -89,6 +89,22 @@ def ray_space(toward_light) -> optics.RaySpace:
     return ray
 
 
+def _cpu_cores() -> int:
+    """Cores this process may run on (CI's 2, a workstation's 16)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _cpu_pool() -> ThreadPoolExecutor:
+    """The threads that run the CPU march's launches, shared by every LightTransport."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=_cpu_cores(), thread_name_prefix="lcewarp-march")
+    return _POOL
+
+
 class LightTransport:
     """Intensity (mW/cm^2) at every node from every light, through the deformed mesh.
 
@@ -158,7 +174,6 @@ class LightTransport:
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
-        self._pool = None  # CPU threads of the march (created on first use)
         self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "recursion": 0}
 
     def invalidate(self) -> None:
@@ -202,29 +217,23 @@ class LightTransport:
         independent and write disjoint entries)."""
         m = self.model
         outputs = [self.optical_depth[k], self.path_steps, self.bvh_queries]
-        chunks = self._cpu_chunks()
-        if len(chunks) <= 1:
-            wp.launch(optics.march_optical_depth, dim=m.node_count, inputs=self.march_inputs(k), outputs=outputs,
-                      device=m.device)
-            return
 
         def launch(chunk):
             first, count = chunk
             wp.launch(optics.march_optical_depth, dim=count, inputs=self.march_inputs(k, first_node=first), outputs=outputs,
                       device=m.device)
 
-        list(self._pool.map(launch, chunks))
+        chunks = self._cpu_chunks()
+        if len(chunks) == 1:
+            launch(chunks[0])
+        else:
+            list(_cpu_pool().map(launch, chunks))
 
     def _cpu_chunks(self) -> list[tuple[int, int]]:
         """(first node, count) of each CPU thread's share of the rays: one per available core,
         at least 8,192 rays each; a single launch on CUDA."""
         n = self.model.node_count
-        if self.model.device != "cpu":
-            return [(0, n)]
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        threads = max(1, min(cores, n // 8192))
-        if threads > 1 and self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lcewarp-march")
+        threads = 1 if self.model.device != "cpu" else max(1, min(_cpu_cores(), n // 8192))
         bounds = np.linspace(0, n, threads + 1).astype(int)
         return [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
 
