@@ -199,11 +199,13 @@ def gauss_point_terms(
     hexes: wp.array2d(dtype=wp.int32),
     trans: wp.array(dtype=wp.float64),
     mat: MaterialParams,
+    first: int,
     terms: wp.array2d(dtype=GaussPointTerms),
 ):
     """terms[e, g]: the kinematics and energy derivatives at Gauss point g of element e, computed
-    once here so that the 36 block threads of element_stiffness only read them."""
-    tid = wp.tid()
+    once here so that the 36 block threads of element_stiffness only read them. Thread k computes
+    Gauss point first + k of the element-major list (the CPU splits it between threads)."""
+    tid = first + wp.tid()
     e = tid // 8
     g = tid - 8 * e
     X = load_nodes(rest, hexes, e)

@@ -24,14 +24,16 @@ mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights o
 
 @wp.kernel(enable_backward=False)
 def element_stiffness_per_element(
+    elements: wp.array(dtype=wp.int32),
     director: wp.array(dtype=wp.vec3d),
     mat: MaterialParams,
     terms: wp.array2d(dtype=GaussPointTerms),
     element_blocks: wp.array2d(dtype=wp.int32),
     values: wp.array(dtype=Any),
 ):
-    """Add all 64 stiffness blocks of element e (uN/um) to the block values, as element_stiffness does."""
-    e = wp.tid()
+    """Add all 64 stiffness blocks of element e = elements[tid] (uN/um) to the block values, as
+    element_stiffness does (threads share no node when `elements` is one of Model.element_groups)."""
+    e = elements[wp.tid()]
     n = director[e]
     moduli = mean_dilatation_moduli(terms, e, mat)
     G = mat643d()

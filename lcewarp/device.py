@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
 import warp as wp
 
 _initialized = False
@@ -41,3 +45,41 @@ def device_description(device: str) -> str:
     init_warp()
     d = wp.get_device(device)
     return d.name if d.is_cuda else "CPU"
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on (CI's 2, a workstation's 16)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def cpu_chunks(count: int, min_chunk: int) -> list[tuple[int, int]]:
+    """(first, count) ranges splitting `count` items between the available cores, at least
+    min_chunk items each (one range if that leaves one)."""
+    threads = max(1, min(cpu_cores(), count // max(min_chunk, 1)))
+    bounds = np.linspace(0, count, threads + 1).astype(int)
+    return [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def run_cpu_chunks(signature, launch, chunks: list[tuple[int, int]]) -> None:
+    """launch(chunk) for every chunk, from threads when there are several. A Warp CPU launch is
+    one thread and releases the GIL, so launches over disjoint outputs run in parallel. Loading a
+    module (a kernel's first launch, or a generic kernel's first with new argument types) is not
+    thread-safe: the first call for a signature (the kernel, and the dtypes of its generic
+    arguments) runs its first chunk here."""
+    global _POOL
+    if len(chunks) == 1:
+        launch(chunks[0])
+        return
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=cpu_cores(), thread_name_prefix="lcewarp-cpu")
+    if signature not in _LOADED:
+        launch(chunks[0])
+        _LOADED.add(signature)
+        chunks = chunks[1:]
+    list(_POOL.map(launch, chunks))
+
+
+_LOADED: set = set()

@@ -9,13 +9,12 @@ over the boundary of every structure so that posts shadow each other and themsel
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from lcewarp.device import cpu_chunks, run_cpu_chunks
 from lcewarp.kernels import optics
 
 
@@ -87,22 +86,6 @@ def ray_space(toward_light) -> optics.RaySpace:
     ray.kx, ray.ky, ray.kz = kx, ky, kz
     ray.shear = wp.vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz])
     return ray
-
-
-def _cpu_cores() -> int:
-    """Cores this process may run on (CI's 2, a workstation's 16)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _cpu_pool() -> ThreadPoolExecutor:
-    """The threads that run the CPU march's launches, shared by every LightTransport."""
-    global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=_cpu_cores(), thread_name_prefix="lcewarp-march")
-    return _POOL
 
 
 class LightTransport:
@@ -223,19 +206,13 @@ class LightTransport:
             wp.launch(optics.march_optical_depth, dim=count, inputs=self.march_inputs(k, first_node=first), outputs=outputs,
                       device=m.device)
 
-        chunks = self._cpu_chunks()
-        if len(chunks) == 1:
-            launch(chunks[0])
-        else:
-            list(_cpu_pool().map(launch, chunks))
+        run_cpu_chunks(optics.march_optical_depth, launch, self._cpu_chunks())
 
     def _cpu_chunks(self) -> list[tuple[int, int]]:
         """(first node, count) of each CPU thread's share of the rays: one per available core,
         at least 8,192 rays each; a single launch on CUDA."""
         n = self.model.node_count
-        threads = 1 if self.model.device != "cpu" else max(1, min(_cpu_cores(), n // 8192))
-        bounds = np.linspace(0, n, threads + 1).astype(int)
-        return [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
+        return [(0, n)] if self.model.device != "cpu" else cpu_chunks(n, 8192)
 
     def march_inputs(self, k: int, use_bvh: bool | None = None, first_node: int = 0) -> list:
         """The inputs of kernels/optics.py march_optical_depth for light k, from node first_node

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from lcewarp.device import cpu_chunks, run_cpu_chunks
 from lcewarp.kernels import hex8, linalg, stiffness_cpu
 
 
@@ -201,17 +202,33 @@ class EquilibriumSolver:
         """Stiffness blocks at ``positions`` into ``self.values`` (nothing else)."""
         m = self.model
         self.values.zero_()
-        wp.launch(hex8.gauss_point_terms, dim=m.element_count * 8,
-                  inputs=[m.rest_positions, positions, m.hexes, trans_fraction, self.material_params],
-                  outputs=[self.gauss_terms], device=m.device)
-        # 36 threads per element on a GPU; on the CPU one per element, which computes each Gauss
-        # point's shape gradients once instead of once per block (1.6x faster on one post).
+        terms_inputs = [m.rest_positions, positions, m.hexes, trans_fraction, self.material_params]
         if wp.get_device(m.device).is_cuda:
-            kernel, dim = hex8.element_stiffness, m.element_count * 36
-        else:
-            kernel, dim = stiffness_cpu.element_stiffness_per_element, m.element_count
-        wp.launch(kernel, dim=dim, inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
-                  outputs=[self.values], device=m.device)
+            wp.launch(hex8.gauss_point_terms, dim=m.element_count * 8, inputs=terms_inputs + [0], outputs=[self.gauss_terms],
+                      device=m.device)
+            # 36 threads per element (one per block pair).
+            wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
+                      inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks], outputs=[self.values],
+                      device=m.device)
+            return
+        # On the CPU one thread per element, which computes each Gauss point's shape gradients once
+        # instead of once per block (1.6x faster on one post), and one launch per core from threads:
+        # the Gauss points split freely, the elements by groups that share no node, whose blocks are
+        # distinct, so that the threads' adds never meet.
+        def terms(chunk):
+            wp.launch(hex8.gauss_point_terms, dim=chunk[1], inputs=terms_inputs + [chunk[0]], outputs=[self.gauss_terms],
+                      device=m.device)
+
+        def blocks(group, chunk):
+            first, count = chunk
+            wp.launch(stiffness_cpu.element_stiffness_per_element, dim=count,
+                      inputs=[group[first:first + count], m.director, self.material_params, self.gauss_terms, m.element_blocks],
+                      outputs=[self.values], device=m.device)
+
+        run_cpu_chunks(hex8.gauss_point_terms, terms, cpu_chunks(m.element_count * 8, 2048))
+        for group in m.element_groups:
+            run_cpu_chunks((stiffness_cpu.element_stiffness_per_element, self.values.dtype),
+                           lambda chunk, group=group: blocks(group, chunk), cpu_chunks(len(group), 64))
 
     def assemble_hessian(self, positions, trans_fraction) -> None:
         """Stiffness blocks at ``positions`` into ``self.values``, the multigrid's coarse operators

@@ -13,7 +13,7 @@ import warp as wp
 from lcewarp.device import init_warp, resolve_device
 from lcewarp.geometry.voxel import HexMesh
 from lcewarp.material import Material
-from lcewarp.topology import block_sparsity, boundary_triangles, face_neighbors, node_elements
+from lcewarp.topology import block_sparsity, boundary_triangles, element_colors, face_neighbors, node_elements
 
 
 class Model:
@@ -65,6 +65,9 @@ class Model:
             self.triangle_element = wp.array(triangle_element, dtype=wp.int32)
             self.triangle_structure = wp.array(mesh.structure_of_element[triangle_element], dtype=wp.int32)
             self.structure_of_node = wp.array(mesh.structure_of_node, dtype=wp.int32)
+            # CPU only: element groups without shared nodes, whose stiffness threads can assemble at once.
+            self.element_groups = ([wp.array(g, dtype=wp.int32) for g in element_colors(mesh)]
+                                   if self.device == "cpu" else None)
         self.material_params = self.material.kernel_params()
 
     @property

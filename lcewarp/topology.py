@@ -130,3 +130,21 @@ def boundary_triangles(mesh: HexMesh):
     q = mesh.boundary_quads
     tris = np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=1).reshape(-1, 3)
     return tris.astype(np.int32), np.repeat(mesh.boundary_element, 2).astype(np.int32)
+
+
+def element_colors(mesh: HexMesh) -> list[np.ndarray]:
+    """Element indices in 8 groups of which no two elements share a node: the parity of each
+    hex's lattice cell in its structure's voxel grid (structures share no nodes). The CPU runs
+    the elements of one group from several threads without write conflicts."""
+    X = mesh.rest_positions
+    corner = X[mesh.hexes[:, 0]]  # local node 0: the cell's lower corner
+    s = mesh.structure_of_element
+    lower = np.stack([np.minimum.reduceat(X[:, k], mesh.node_offsets[:-1]) for k in range(3)], axis=1)
+    cell = np.rint((corner - lower[s]) / mesh.voxel_sizes[s][:, None]).astype(np.int64)
+    color = (cell[:, 0] & 1) + 2 * (cell[:, 1] & 1) + 4 * (cell[:, 2] & 1)
+    groups = [np.flatnonzero(color == c).astype(np.int32) for c in range(8)]
+    for g in groups:  # the property the threads rely on
+        nodes = mesh.hexes[g].ravel()
+        if len(np.unique(nodes)) != len(nodes):
+            raise ValueError("element_colors: a group has two hexes sharing a node (mesh not on a voxel lattice)")
+    return [g for g in groups if len(g)]

@@ -334,10 +334,12 @@ def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
     solver.assemble_hessian(state.positions, state.trans_fraction)
     m = model
     results = []
-    for kernel, dim in ((hex8.element_stiffness, m.element_count * 36), (stiffness_cpu.element_stiffness_per_element, m.element_count)):
+    every = wp.array(np.arange(m.element_count, dtype=np.int32), device=device)
+    for kernel, dim, first in ((hex8.element_stiffness, m.element_count * 36, []),
+                               (stiffness_cpu.element_stiffness_per_element, m.element_count, [every])):
         for dtype in (wp.mat33d, wp.mat33f):
             values = wp.zeros(solver.values.shape[0], dtype=dtype, device=device)
-            wp.launch(kernel, dim=dim, inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+            wp.launch(kernel, dim=dim, inputs=first + [m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
                       outputs=[values], device=device)
             results.append(values.numpy().astype(np.float64))
     scale = np.abs(results[0]).max()
