@@ -30,7 +30,7 @@ MAX_HITS = 16
 
 @wp.kernel(enable_backward=False)
 def all_hits(bvh: wp.uint64, origins: wp.array(dtype=wp.vec3), direction: wp.vec3, offset: float,
-             hit_t: wp.array2d(dtype=wp.float32), hit_face: wp.array2d(dtype=wp.int32)):
+             hit_t: wp.array2d(dtype=wp.float32)):
     i = wp.tid()
     start = origins[i] + offset * direction
     travelled = float(offset)
@@ -40,7 +40,6 @@ def all_hits(bvh: wp.uint64, origins: wp.array(dtype=wp.vec3), direction: wp.vec
             break
         travelled += q.t
         hit_t[i, k] = travelled
-        hit_face[i, k] = q.face
         start = start + (q.t + offset) * direction
         travelled += offset
 
@@ -102,7 +101,6 @@ def main():
             if refit:
                 bvh.refit()
             hit_t = wp.full((len(X), MAX_HITS), -1.0, dtype=wp.float32, device=device)
-            hit_face = wp.full((len(X), MAX_HITS), -1, dtype=wp.int32, device=device)
             wp.launch(all_hits, dim=len(X), inputs=[bvh.id, origins, wp.vec3(*direction), offset],
                       outputs=[hit_t, hit_face], device=device)
             T, F = hit_t.numpy(), hit_face.numpy()

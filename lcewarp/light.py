@@ -183,7 +183,6 @@ class LightTransport:
         stale = [k for k in which if not self._fresh[k]]
         if not stale:
             return
-        m = self.model
         self._prepare(state)
         for k in stale:
             if self.transport == "recursion":
