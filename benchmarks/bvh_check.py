@@ -102,8 +102,8 @@ def main():
                 bvh.refit()
             hit_t = wp.full((len(X), MAX_HITS), -1.0, dtype=wp.float32, device=device)
             wp.launch(all_hits, dim=len(X), inputs=[bvh.id, origins, wp.vec3(*direction), offset],
-                      outputs=[hit_t, hit_face], device=device)
-            T, F = hit_t.numpy(), hit_face.numpy()
+                      outputs=[hit_t], device=device)
+            T = hit_t.numpy()
             bad = []
             for i in range(len(X)):
                 got = merge(T[i][T[i] >= 0], 1e-3)
