@@ -64,6 +64,15 @@ def brute_force(points, triangles, origins, direction, offset):
     return out
 
 
+CENTERS = ((0.0, 0.0), (45.0, 0.0), (90.0, 0.0))  # the test's posts: 30 x 30 x 12 um
+HEIGHT = 12.0
+
+
+def inside(q) -> bool:
+    """Whether point q is strictly inside one of the posts."""
+    return any(abs(q[0] - cx) < 15.0 and abs(q[1] - cy) < 15.0 and 0.0 < q[2] < HEIGHT for cx, cy in CENTERS)
+
+
 def merge(ts, tol):
     """Hits closer than tol (a ray through a shared edge meets both triangles) count once."""
     out = []
@@ -79,8 +88,7 @@ def main():
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    structures = [post_structure("square", 30.0, 12.0, 3.0, center=c, name=f"p{k}")
-                  for k, c in enumerate(((0.0, 0.0), (45.0, 0.0), (90.0, 0.0)))]
+    structures = [post_structure("square", 30.0, HEIGHT, 3.0, center=c, name=f"p{k}") for k, c in enumerate(CENTERS)]
     mesh = build_hex_mesh(structures)
     X = mesh.rest_positions
     tris = np.asarray(boundary_triangles(mesh)[0], dtype=np.int32).reshape(-1, 3)
@@ -116,18 +124,20 @@ def main():
                 got = merge(T[i][T[i] >= 0], 1e-3)
                 missed = [t for t in reference[i][:MAX_HITS] if not np.any(np.abs(got - t) < 1e-3)]
                 extra = [t for t in got if not np.any(np.abs(reference[i] - t) < 1e-3)]
-                # How far each missed hit point is from the nearest mesh vertex and from the posts'
-                # top plane (z = 12: a ray grazing a top edge, zero length inside).
-                P = [X[i] + t * direction for t in missed]
-                vertex = min((np.linalg.norm(X - q, axis=1).min() for q in P), default=np.nan)
-                top = min((abs(q[2] - 12.0) for q in P), default=np.nan)
-                if top < 1e-4 and not extra:
+                # A missed hit is a graze if the ray is outside every post just before and just after
+                # it (it touches an edge: zero length inside); otherwise the tree lost a real entry.
+                real = [t for t in missed if inside(X[i] + (t + 1e-3) * direction) or inside(X[i] + (t - 1e-3) * direction)]
+                if not real and not extra:
                     grazes += 1
                 else:
+                    P = [X[i] + t * direction for t in real or missed]
+                    vertex = min(np.linalg.norm(X - q, axis=1).min() for q in P)
                     other.append(f"    node {i} at {np.round(X[i], 2)}: tree {np.round(got, 3)}, brute force "
-                                 f"{np.round(reference[i], 3)}; missed hit {vertex:.1e} um from a vertex, {top:.1e} um from z = 12")
-            print("\n".join(other[:8]))
-            print(f"    of these, {grazes} only miss a hit on the top plane (the ray grazes a top edge: zero length inside)")
+                                 f"{np.round(reference[i], 3)}; missed entry {vertex:.1e} um from a mesh vertex")
+            if other:
+                print("\n".join(other[:8]))
+            print(f"    of these, {grazes} only miss hits where the ray touches an edge (zero length inside); "
+                  f"{len(other)} lose a real crossing")
 
 
 if __name__ == "__main__":
