@@ -26,6 +26,24 @@ def project_free(v: wp.array(dtype=wp.vec3d), fixed: wp.array(dtype=wp.vec3d)):
     v[i] = free_part(v[i], fixed[i])
 
 
+@wp.func
+def row_product(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    x: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    i: int,
+) -> wp.vec3d:
+    """Block row i of (A + shift[0] I) x, summed in float64 (values mat33d or mat33f)."""
+    n = row_length.shape[0]
+    s = shift[0] * x[i]
+    for slot in range(row_length[i]):
+        k = slot * n + i
+        s += wp.mat33d(values[k]) @ x[columns[k]]
+    return s
+
+
 @wp.kernel(enable_backward=False)
 def bsr_mv_free(
     row_length: wp.array(dtype=wp.int32),
@@ -39,12 +57,23 @@ def bsr_mv_free(
     """y = P (A + shift[0] I) x, P the projection on free components (one thread per block row);
     values mat33d or mat33f (float32 storage), the products summed in float64."""
     i = wp.tid()
-    n = row_length.shape[0]
-    s = shift[0] * x[i]
-    for slot in range(row_length[i]):
-        k = slot * n + i
-        s += wp.mat33d(values[k]) @ x[columns[k]]
-    y[i] = free_part(s, fixed[i])
+    y[i] = free_part(row_product(row_length, columns, values, x, shift, i), fixed[i])
+
+
+@wp.kernel(enable_backward=False)
+def residual_free(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    rhs: wp.array(dtype=wp.vec3d),
+    e: wp.array(dtype=wp.vec3d),
+    r: wp.array(dtype=wp.vec3d),
+):
+    """r = rhs - P (A + shift[0] I) e: the matrix product and the subtraction in one pass."""
+    i = wp.tid()
+    r[i] = rhs[i] - free_part(row_product(row_length, columns, values, e, shift, i), fixed[i])
 
 
 @wp.kernel(enable_backward=False)
@@ -199,31 +228,27 @@ def dot_serial(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp
 
 
 @wp.kernel(enable_backward=False)
-def residual_to(rhs: wp.array(dtype=wp.vec3d), Ae: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.vec3d)):
-    i = wp.tid()
-    out[i] = rhs[i] - Ae[i]
-
-
-@wp.kernel(enable_backward=False)
 def zero_vec3(v: wp.array(dtype=wp.vec3d)):
     v[wp.tid()] = wp.vec3d()
 
 
 @wp.kernel(enable_backward=False)
-def restrict_add(
+def restrict(
+    offsets: wp.array(dtype=wp.int32),
+    fine_index: wp.array(dtype=wp.int32),
+    weights: wp.array(dtype=wp.float64),
     fine: wp.array(dtype=wp.vec3d),
-    parents: wp.array2d(dtype=wp.int32),
-    weights: wp.array2d(dtype=wp.float64),
     coarse_fixed: wp.array(dtype=wp.vec3d),
     coarse: wp.array(dtype=wp.vec3d),
 ):
-    """coarse += P^T fine (P trilinear interpolation from the coarse nodes), one thread per fine node."""
-    i = wp.tid()
-    f = fine[i]
-    for k in range(8):
-        c = parents[i, k]
-        if c >= 0:
-            wp.atomic_add(coarse, c, free_part(weights[i, k] * f, coarse_fixed[c]))
+    """coarse = P^T fine (P trilinear interpolation from the coarse nodes), one thread per coarse
+    node gathering its fine nodes (column c of P, rows offsets[c]..offsets[c + 1]): no atomics,
+    so the sum and its rounding are the same on every run."""
+    c = wp.tid()
+    s = wp.vec3d()
+    for k in range(offsets[c], offsets[c + 1]):
+        s += weights[k] * fine[fine_index[k]]
+    coarse[c] = free_part(s, coarse_fixed[c])
 
 
 @wp.kernel(enable_backward=False)
@@ -232,16 +257,17 @@ def prolong_add(
     parents: wp.array2d(dtype=wp.int32),
     weights: wp.array2d(dtype=wp.float64),
     fine_fixed: wp.array(dtype=wp.vec3d),
+    base: wp.array(dtype=wp.vec3d),
     fine: wp.array(dtype=wp.vec3d),
 ):
-    """fine += P coarse (constrained fine components untouched)."""
+    """fine = base + P coarse (constrained fine components as in base; fine may be base)."""
     i = wp.tid()
     s = wp.vec3d()
     for k in range(8):
         c = parents[i, k]
         if c >= 0:
             s += weights[i, k] * coarse[c]
-    fine[i] = fine[i] + free_part(s, fine_fixed[i])
+    fine[i] = base[i] + free_part(s, fine_fixed[i])
 
 
 @wp.kernel(enable_backward=False)
@@ -317,19 +343,27 @@ def chebyshev_first(
 
 @wp.kernel(enable_backward=False)
 def chebyshev_step(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
     rhs: wp.array(dtype=wp.vec3d),
-    Ae: wp.array(dtype=wp.vec3d),
     inverse: wp.array(dtype=wp.mat33d),
     a: wp.float64,
     b: wp.float64,
+    e_in: wp.array(dtype=wp.vec3d),
     d: wp.array(dtype=wp.vec3d),
-    e: wp.array(dtype=wp.vec3d),
+    e_out: wp.array(dtype=wp.vec3d),
 ):
-    """One Chebyshev smoothing step on D^-1 A: d = a d + b D^-1 (rhs - A e); e += d."""
+    """One Chebyshev smoothing step on D^-1 A, its matrix product included:
+    d = a d + b D^-1 (rhs - P (A + shift) e_in); e_out = e_in + d. e_out must not be e_in (the
+    product reads the neighbours' e_in while other threads write e_out)."""
     i = wp.tid()
-    di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae[i]))
+    Ae = free_part(row_product(row_length, columns, values, e_in, shift, i), fixed[i])
+    di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae))
     d[i] = di
-    e[i] = e[i] + di
+    e_out[i] = e_in[i] + di
 
 
 @wp.kernel(enable_backward=False)

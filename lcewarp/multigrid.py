@@ -112,6 +112,19 @@ def coarsen(mesh, fixed: np.ndarray):
     return cmesh, cfixed, parents, weights, children
 
 
+def transpose_prolongation(parents: np.ndarray, weights: np.ndarray, coarse_count: int):
+    """P^T by rows (coarse nodes): offsets (coarse_count + 1,) int32, fine node and weight of each
+    entry (fine nodes ascending within a row), from P by rows: parents, weights (fine, 8)."""
+    fine = np.repeat(np.arange(len(parents), dtype=np.int32), parents.shape[1])
+    coarse, w = parents.ravel(), weights.ravel()
+    keep = coarse >= 0
+    fine, coarse, w = fine[keep], coarse[keep], w[keep]
+    order = np.lexsort((fine, coarse))
+    offsets = np.zeros(coarse_count + 1, dtype=np.int32)
+    offsets[1:] = np.cumsum(np.bincount(coarse, minlength=coarse_count))
+    return offsets, fine[order].astype(np.int32), w[order].astype(np.float64)
+
+
 @dataclass
 class Level:
     model: object  # the level's Model (mesh, constraints); for k > 0 a coarse voxel model
@@ -121,6 +134,7 @@ class Level:
     inverse: object = None  # block-Jacobi inverse (k > 0)
     parents: object = None  # prolongation from the next coarser level to this one
     weights: object = None
+    restriction: tuple = ()  # P^T by coarse node: (offsets, fine node, weight), see linalg.restrict
     rhs: object = None  # restricted right-hand side (k > 0)
     r: object = None  # residual after pre-smoothing (kept apart from rhs: post-smoothing needs both)
     e: object = None
@@ -183,6 +197,7 @@ class MultigridPreconditioner:
             prev = self.levels[-1]
             prev.parents = wp.array(parents, dtype=wp.int32, device=device)
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
+            prev.restriction = tuple(wp.array(a, device=device) for a in transpose_prolongation(parents, weights, cmesh.node_count))
             with wp.ScopedDevice(device):
                 lv = Level(cmodel, cmodel.row_length, cmodel.columns, wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
                            wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index,
@@ -292,32 +307,58 @@ class MultigridPreconditioner:
         """z = M^-1 r (one V-cycle)."""
         self._vcycle(0, r, z)
 
+    def _operator(self, k: int) -> list:
+        """(row_length, columns, values, fixed, shift) of level k's operator, as the fused
+        smoothing and residual kernels take them (level 0: the solver's shifted stiffness)."""
+        lv = self.levels[k]
+        if k == 0:
+            m = lv.model
+            return [m.row_length, m.columns, self.solver.values, m.fixed, self.solver.shift]
+        return [lv.row_length, lv.columns, lv.values, lv.model.fixed, self._zero_shift]
+
+    def _sweeps(self, k: int) -> int:
+        return self.sweeps if k == 0 else self.coarse_sweeps
+
     def _smooth(self, k: int, rhs, e, from_zero: bool) -> None:
         """Chebyshev smoothing of degree `sweeps` (level 0) or `coarse_sweeps` on D^-1 A over
         [lambda_max / 30, lambda_max]: a fixed polynomial (symmetric), far stronger per matrix
         product than damped Jacobi when lambda_max(D^-1 A) is large, as the mean-dilatation
-        coupling makes it."""
+        coupling makes it.
+
+        Each step is one kernel with its matrix product, reading e from one buffer and writing the
+        other (lv.tmp and e in turn). The smoothed e ends in `e`: from zero, the first step writes
+        whichever buffer makes the parity come out so; otherwise the caller leaves the start in
+        lv.tmp when the degree is odd (_vcycle's prolongation does)."""
         lv = self.levels[k]
         m = lv.model
         n, dev = m.node_count, m.device
         inv = self._inverse(k)
+        op = self._operator(k)
         lam_max = self.lambda_max[k]
         lam_min = lam_max / 30.0
         theta, delta = 0.5 * (lam_max + lam_min), 0.5 * (lam_max - lam_min)
         sigma = theta / delta
         rho = 1.0 / sigma
+        degree = self._sweeps(k)
         if from_zero:
-            wp.launch(linalg.chebyshev_first, dim=n, inputs=[rhs, inv, 1.0 / theta], outputs=[lv.d, e], device=dev)
+            steps = degree - 1
+            current = e if steps % 2 == 0 else lv.tmp
+            wp.launch(linalg.chebyshev_first, dim=n, inputs=[rhs, inv, 1.0 / theta], outputs=[lv.d, current], device=dev)
         else:
-            self._matvec(k, e, lv.tmp)
+            steps = degree
+            current = e if steps % 2 == 0 else lv.tmp
             # a = 0: the stale (finite) direction in lv.d drops out.
-            wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, 0.0, 1.0 / theta], outputs=[lv.d, e], device=dev)
-        for _ in range((self.sweeps if k == 0 else self.coarse_sweeps) - 1):
-            self._matvec(k, e, lv.tmp)
+            other = lv.tmp if current is e else e
+            wp.launch(linalg.chebyshev_step, dim=n, inputs=op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current], outputs=[lv.d, other],
+                      device=dev)
+            current, steps = other, steps - 1
+        for _ in range(steps):
+            other = lv.tmp if current is e else e
             rho_new = 1.0 / (2.0 * sigma - rho)
-            wp.launch(linalg.chebyshev_step, dim=n, inputs=[rhs, lv.tmp, inv, rho_new * rho, 2.0 * rho_new / delta],
-                      outputs=[lv.d, e], device=dev)
-            rho = rho_new
+            wp.launch(linalg.chebyshev_step, dim=n, inputs=op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
+                      outputs=[lv.d, other], device=dev)
+            current, rho = other, rho_new
+        assert current is e
 
     def _vcycle(self, k: int, rhs, e) -> None:
         lv = self.levels[k]
@@ -328,11 +369,12 @@ class MultigridPreconditioner:
                       outputs=[e], device=dev)
             return
         self._smooth(k, rhs, e, from_zero=True)
-        self._matvec(k, e, lv.tmp)
-        wp.launch(linalg.residual_to, dim=n, inputs=[rhs, lv.tmp], outputs=[lv.r], device=dev)
+        wp.launch(linalg.residual_free, dim=n, inputs=self._operator(k) + [rhs, e], outputs=[lv.r], device=dev)
         coarse = self.levels[k + 1]
-        wp.launch(linalg.zero_vec3, dim=coarse.model.node_count, outputs=[coarse.rhs], device=dev)
-        wp.launch(linalg.restrict_add, dim=n, inputs=[lv.r, lv.parents, lv.weights, coarse.model.fixed], outputs=[coarse.rhs], device=dev)
+        wp.launch(linalg.restrict, dim=coarse.model.node_count, inputs=[*lv.restriction, lv.r, coarse.model.fixed],
+                  outputs=[coarse.rhs], device=dev)
         self._vcycle(k + 1, coarse.rhs, coarse.e)
-        wp.launch(linalg.prolong_add, dim=n, inputs=[coarse.e, lv.parents, lv.weights, m.fixed], outputs=[e], device=dev)
+        # The post-smoothing starts from e + P e_coarse, in lv.tmp when its degree is odd (see _smooth).
+        start = lv.tmp if self._sweeps(k) % 2 == 1 else e
+        wp.launch(linalg.prolong_add, dim=n, inputs=[coarse.e, lv.parents, lv.weights, m.fixed, e], outputs=[start], device=dev)
         self._smooth(k, rhs, e, from_zero=False)

@@ -11,6 +11,7 @@ import pytest
 import warp as wp
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
+from lcewarp.kernels import linalg
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
@@ -457,7 +458,8 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     Both routes: from the stored fine blocks, and from the fine elements' Gauss point terms a coarse
     cell at a time. "scattered components" adds single constrained components on fine nodes whose
     coarse parents stay free (as an anchor's edge does), the case where the element route must cut
-    per component."""
+    per component. The V-cycle's transfers (restriction gathered per coarse node, prolongation)
+    must be P^T and P with the same masks."""
     from lcewarp.multigrid import MultigridPreconditioner
 
     fixed = None
@@ -493,6 +495,18 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     scale = np.abs(expected).max()
     assert np.abs(got - expected).max() < 1e-12 * scale
     assert np.abs(before - coarse.values.numpy()).max() > 1e-3 * scale  # the stiffness did change
+    # The V-cycle's transfers are P^T (a gather per coarse node) and P, constrained components masked.
+    rng = np.random.default_rng(3)
+    r = rng.standard_normal((N, 3)) * free_f.reshape(N, 3)
+    restricted = wp.zeros(Nc, dtype=wp.vec3d, device=device)
+    wp.launch(linalg.restrict, dim=Nc, inputs=[*mg.levels[0].restriction, wp.array(r, dtype=wp.vec3d, device=device),
+                                                coarse.model.fixed], outputs=[restricted], device=device)
+    np.testing.assert_allclose(restricted.numpy().reshape(-1), P.T @ r.reshape(-1), rtol=1e-12, atol=1e-12)
+    ec = rng.standard_normal((Nc, 3)) * free_c.reshape(Nc, 3)
+    prolonged = wp.zeros(N, dtype=wp.vec3d, device=device)
+    wp.launch(linalg.prolong_add, dim=N, inputs=[wp.array(ec, dtype=wp.vec3d, device=device), mg.levels[0].parents,
+                                                  mg.levels[0].weights, model.fixed, prolonged], outputs=[prolonged], device=device)
+    np.testing.assert_allclose(prolonged.numpy().reshape(-1), P @ ec.reshape(-1), rtol=1e-12, atol=1e-12)
     # The block-Jacobi inverse follows too.
     i = int(np.nonzero(free_c.reshape(-1, 3).all(axis=1))[0][0])
     block = coarse.values.numpy()[coarse.diag.numpy()[i]]
