@@ -14,6 +14,7 @@
 #   bash benchmarks/gpu_session.sh lightdiag OUT     # the light in a run, step by step, against bench_light
 #   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
 #   bash benchmarks/gpu_session.sh lightprofile OUT  # light_profile 400 posts (kernel by kernel, BVH settings), bvh_check
+#   OLD=tarball bash benchmarks/gpu_session.sh versus OUT  # an older main beside this one: bench_light 400, bench_peers, profile_newton
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
 stage=$1; out=$2
@@ -85,15 +86,20 @@ lightdiag)
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing --bvh sah
   ;;
+versus)
+  # OLD: a `git archive <commit> lcewarp kernels benchmarks | gzip` of an earlier main, run beside
+  # this one on the same card (its package shadows this one's through PYTHONPATH, from $HOME).
+  rm -rf "$HOME/old" "$HOME/oldpkg" && mkdir -p "$HOME/old" "$HOME/oldpkg" && tar -xzf "$OLD" -C "$HOME/old"
+  cp -r "$HOME/old/lcewarp" "$HOME/oldpkg/" && cp -r "$HOME/old/kernels" "$HOME/oldpkg/lcewarp/kernels"
+  light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  (cd "$HOME" && PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=90 run python3 "$HOME/old/benchmarks/bench_light.py" $light)
+  T=90 run python3 benchmarks/bench_light.py $light
+  (cd "$HOME" && PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=60 run python3 "$HOME/old/benchmarks/bench_peers.py" --device cuda --n 10 --repeats 3)
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  T=45 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 3
+  ;;
 lightprofile)
-  # OLD (optional): a `git archive <commit> lcewarp kernels benchmarks | gzip` of an earlier main, whose
-  # bench_light runs beside this one on the same card.
-  if [ -n "${OLD:-}" ] && [ -f "$OLD" ]; then
-    rm -rf "$HOME/old" "$HOME/oldpkg" && mkdir -p "$HOME/old" "$HOME/oldpkg" && tar -xzf "$OLD" -C "$HOME/old"
-    cp -r "$HOME/old/lcewarp" "$HOME/oldpkg/" && cp -r "$HOME/old/kernels" "$HOME/oldpkg/lcewarp/kernels"
-    PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=120 run python3 "$HOME/old/benchmarks/bench_light.py" --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
-  fi
-  T=120 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
   T=240 run python3 benchmarks/light_profile.py --device cuda --posts 400
   T=60 run python3 benchmarks/bvh_check.py --device cuda
   T=120 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"

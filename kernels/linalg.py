@@ -123,9 +123,14 @@ def pcg_set_tolerance(
     max_iter: int,
     tol2: wp.array(dtype=wp.float64),
     counters: wp.array(dtype=wp.int32),
+    pq: wp.array(dtype=wp.float64),
+    rz_new: wp.array(dtype=wp.float64),
 ):
-    """tol2 = (rel_tol[0] |r0|)^2 (a device scalar, so a captured graph can be replayed with new tolerances); counters = [continue, iterations, negative curvature, max_iter]."""
+    """tol2 = (rel_tol[0] |r0|)^2 (a device scalar, so a captured graph can be replayed with new tolerances); counters = [continue, iterations, negative curvature, max_iter].
+    Zeroes the sums the first iteration accumulates into (pq, rz_new, rr)."""
     tol2[0] = rel_tol[0] * rel_tol[0] * rr[0]
+    pq[0] = ZERO
+    rz_new[0] = ZERO
     counters[1] = 0
     counters[2] = 0
     counters[3] = max_iter
@@ -133,6 +138,7 @@ def pcg_set_tolerance(
         counters[0] = 1
     else:
         counters[0] = 0
+    rr[0] = ZERO
 
 
 @wp.kernel(enable_backward=False)
@@ -159,7 +165,8 @@ def pcg_advance(
     tol2: wp.array(dtype=wp.float64),
     counters: wp.array(dtype=wp.int32),
 ):
-    """Single-thread bookkeeping after an iteration: convergence, cap, breakdown.
+    """Single-thread bookkeeping after an iteration: convergence, cap, breakdown; then zeroes the
+    sums the next iteration accumulates into (pq, rz_new, rr).
 
     counters[2]: 1 for non-positive curvature p.Hp (an indefinite Hessian), 2 for r.M^-1 r <= 0 (the
     preconditioner is not positive definite)."""
@@ -175,6 +182,9 @@ def pcg_advance(
     counters[1] = counters[1] + 1
     if rr[0] <= tol2[0] or counters[1] >= counters[3]:
         counters[0] = 0
+    pq[0] = ZERO
+    rz_new[0] = ZERO
+    rr[0] = ZERO
 
 
 @wp.kernel(enable_backward=False)
@@ -215,6 +225,29 @@ def dot_tiled(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp.
     if i < a.shape[0]:
         v = wp.dot(a[i], b[i])
     wp.tile_atomic_add(out, wp.tile_sum(wp.tile(v)))
+
+
+@wp.kernel(enable_backward=False)
+def residual_dots_tiled(r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.float64),
+                        rr: wp.array(dtype=wp.float64)):
+    """rz[0] += r.z and rr[0] += r.r in one pass (CUDA, as dot_tiled)."""
+    i = wp.tid()
+    vz = ZERO
+    vr = ZERO
+    if i < r.shape[0]:
+        vz = wp.dot(r[i], z[i])
+        vr = wp.dot(r[i], r[i])
+    wp.tile_atomic_add(rz, wp.tile_sum(wp.tile(vz)))
+    wp.tile_atomic_add(rr, wp.tile_sum(wp.tile(vr)))
+
+
+@wp.kernel(enable_backward=False)
+def residual_dots_serial(r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.float64),
+                         rr: wp.array(dtype=wp.float64)):
+    """rz[0] += r.z and rr[0] += r.r in one pass (CPU, as dot_serial)."""
+    i = wp.tid()
+    wp.atomic_add(rz, 0, wp.dot(r[i], z[i]))
+    wp.atomic_add(rr, 0, wp.dot(r[i], r[i]))
 
 
 @wp.kernel(enable_backward=False)

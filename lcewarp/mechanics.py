@@ -274,14 +274,23 @@ class EquilibriumSolver:
     # ---- linear solve ----------------------------------------------------------------------
     def _dot(self, a, b, out) -> None:
         """out[0] = a . b on the device, without allocating (safe inside a captured graph)."""
+        wp.launch(linalg.zero_scalar, dim=1, outputs=[out], device=self.model.device)
+        self._dot_add(a, b, out)
+
+    def _dot_add(self, a, b, out) -> None:
+        """out[0] += a . b (the PCG loop's sums, zeroed by its bookkeeping kernels)."""
+        self._reduce(linalg.dot_tiled, linalg.dot_serial, [a, b], [out])
+
+    def _reduce(self, tiled, serial, inputs, outputs) -> None:
+        """A sum over the nodes: block-wide tile reductions on CUDA (one atomic per block), a serial
+        launch on the CPU (deterministic order)."""
         m = self.model
-        wp.launch(linalg.zero_scalar, dim=1, outputs=[out], device=m.device)
         if self._use_graph:
             blocks = (m.node_count + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
-            wp.launch(linalg.dot_tiled, dim=blocks * linalg.DOT_BLOCK, inputs=[a, b], outputs=[out],
-                      block_dim=linalg.DOT_BLOCK, device=m.device)
+            wp.launch(tiled, dim=blocks * linalg.DOT_BLOCK, inputs=inputs, outputs=outputs, block_dim=linalg.DOT_BLOCK,
+                      device=m.device)
         else:
-            wp.launch(linalg.dot_serial, dim=m.node_count, inputs=[a, b], outputs=[out], device=m.device)
+            wp.launch(serial, dim=m.node_count, inputs=inputs, outputs=outputs, device=m.device)
 
     def dot(self, a, b) -> float:
         """a . b as a Python float (synchronizes)."""
@@ -326,13 +335,12 @@ class EquilibriumSolver:
 
     def _pcg_iteration(self):
         self.hessian_product(self.cg_p, self.cg_q)
-        self._dot(self.cg_p, self.cg_q, self.pq)
+        self._dot_add(self.cg_p, self.cg_q, self.pq)
         n, dev = self.model.node_count, self.model.device
         wp.launch(linalg.pcg_update_xr, dim=n, inputs=[self.rz, self.pq, self.cg_p, self.cg_q],
                   outputs=[self.direction, self.cg_r], device=dev)
         self._precondition(self.cg_r, self.cg_z)
-        self._dot(self.cg_r, self.cg_z, self.rz_new)
-        self._dot(self.cg_r, self.cg_r, self.rr)
+        self._reduce(linalg.residual_dots_tiled, linalg.residual_dots_serial, [self.cg_r, self.cg_z], [self.rz_new, self.rr])
         wp.launch(linalg.pcg_update_p, dim=n, inputs=[self.rz, self.rz_new, self.pq, self.cg_z], outputs=[self.cg_p], device=dev)
         wp.launch(
             linalg.pcg_advance, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.pq, self.tol2], outputs=[self.counters], device=dev
@@ -390,7 +398,7 @@ class EquilibriumSolver:
             linalg.pcg_set_tolerance,
             dim=1,
             inputs=[self.rz, self.rr, self.cg_rel_tol, int(self.options.cg_max_iter)],
-            outputs=[self.tol2, self.counters],
+            outputs=[self.tol2, self.counters, self.pq, self.rz_new],
             device=m.device,
         )
         wp.capture_while(self.counters, self._pcg_iteration)
