@@ -47,8 +47,14 @@ def device_description(device: str) -> str:
     return d.name if d.is_cuda else "CPU"
 
 
+CPU_THREADS_ENV = "LCEWARP_CPU_THREADS"
+
+
 def cpu_cores() -> int:
-    """Cores this process may run on (CI's 2, a workstation's 16)."""
+    """Threads the CPU kernels may use: $LCEWARP_CPU_THREADS if set (a sweep's CPU workers share
+    the cores this way), else the cores this process may run on (CI's 2, a workstation's 16)."""
+    if os.environ.get(CPU_THREADS_ENV, "").strip():
+        return max(1, int(os.environ[CPU_THREADS_ENV]))
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 

@@ -52,6 +52,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from lcewarp.device import CPU_THREADS_ENV, cpu_cores
 from lcewarp.scene import SceneError, load_scene, scene_to_toml
 
 # Set on the workers of a GPU LocalCluster: the device every run of that worker uses. Each worker
@@ -539,9 +540,12 @@ def local_cluster(kind: str, slots: list, dashboard_address: str | None = ":8787
 
     if kind == "cpu":
         # CPU workers see no GPU: on a GPU host, many CPU workers would otherwise each hold a
-        # CUDA context once Warp starts.
+        # CUDA context once Warp starts. They share the cores: each runs its CPU kernels on
+        # cores / workers threads.
+        threads = max(1, cpu_cores() // max(len(slots), 1))
         return LocalCluster(n_workers=len(slots), threads_per_worker=1, processes=True, name="lcewarp-sweep",
-                            dashboard_address=dashboard_address, env={"CUDA_VISIBLE_DEVICES": ""})
+                            dashboard_address=dashboard_address,
+                            env={"CUDA_VISIBLE_DEVICES": "", CPU_THREADS_ENV: str(threads)})
     workers = {
         f"gpu-{gpu}": {"cls": Nanny, "options": {"nthreads": 1, "env": {"CUDA_VISIBLE_DEVICES": gpu, DEVICE_ENV: "cuda:0"}}}
         for gpu in slots

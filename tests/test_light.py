@@ -485,3 +485,13 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
               outputs=[single, light.path_steps, light.bvh_queries], device="cpu")
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
+
+
+def test_cpu_thread_count_follows_the_environment(monkeypatch):
+    """$LCEWARP_CPU_THREADS caps the CPU kernels' threads (a sweep's CPU workers share the cores)."""
+    from lcewarp.device import CPU_THREADS_ENV, cpu_chunks
+
+    monkeypatch.setenv(CPU_THREADS_ENV, "3")
+    assert len(cpu_chunks(10**6, 1000)) == 3
+    monkeypatch.setenv(CPU_THREADS_ENV, "1")
+    assert cpu_chunks(10**6, 1000) == [(0, 10**6)]
