@@ -48,6 +48,8 @@ def main():
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
     p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--constructors", default="lbvh,sah,median,cubql",
+                   help="BVH constructors of the last table (none: skip it; sah and median build on the host, slowly)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
@@ -112,7 +114,7 @@ def main():
 
     rows = []
     reference = light.optical_depth[1].numpy().copy()
-    for constructor in ("lbvh", "sah", "median", "cubql"):
+    for constructor in [c for c in a.constructors.split(",") if c and c != "none"]:
         for leaf in (None, 1, 2, 4, 8):
             if constructor != "lbvh" and leaf is not None and leaf != 4:
                 continue
