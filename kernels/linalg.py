@@ -400,7 +400,10 @@ def chebyshev_step(
 
 
 @wp.kernel(enable_backward=False)
-def galerkin_accumulate(
+def galerkin_rows(
+    restrict_offsets: wp.array(dtype=wp.int32),
+    restrict_fine: wp.array(dtype=wp.int32),
+    restrict_weights: wp.array(dtype=wp.float64),
     row_length: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
     values: wp.array(dtype=Any),
@@ -410,31 +413,33 @@ def galerkin_accumulate(
     coarse_fixed: wp.array(dtype=wp.vec3d),
     coarse_row_length: wp.array(dtype=wp.int32),
     coarse_columns: wp.array(dtype=wp.int32),
+    first: int,
     coarse_values: wp.array(dtype=Any),
 ):
-    """coarse_values += P^T A P, one thread per stored block (i, j) of A (coarse_values zeroed before).
+    """Row I = first + tid of coarse_values += P^T A P (coarse_values zeroed before): the thread
+    gathers over the fine nodes i of column I of P (restrict_*, as linalg.restrict takes them) and
+    their stored blocks (i, j), and adds w_iI A_ij w_jJ into (I, J) for every parent J of j. Each
+    thread writes only its own row: no atomics, the same sums on every run, and the CPU can split
+    the rows between threads.
 
     P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
     multigrid's prolongation. The coarse pattern (the coarse voxel mesh's node adjacency) holds
     every (I, J) met here; each contribution finds its block by binary search of the coarse row's
     ascending columns.
     """
-    b = wp.tid()
+    I = first + wp.tid()
     n = row_length.shape[0]
-    i = b % n
-    if b // n >= row_length[i]:
-        return  # a padding slot
     nc = coarse_row_length.shape[0]
-    j = columns[b]
     one = wp.vec3d(ONE, ONE, ONE)
-    free_i = one - fixed[i]
-    free_j = one - fixed[j]
-    A = wp.mat33d(values[b])
-    for k in range(8):
-        I = parents[i, k]
-        wi = weights[i, k]
-        if I >= 0 and wi != ZERO:
-            left = wi * wp.cw_mul(free_i, one - coarse_fixed[I])
+    free_I = one - coarse_fixed[I]
+    for c in range(restrict_offsets[I], restrict_offsets[I + 1]):
+        i = restrict_fine[c]
+        left = restrict_weights[c] * wp.cw_mul(one - fixed[i], free_I)
+        for slot in range(row_length[i]):
+            b = slot * n + i
+            j = columns[b]
+            A = wp.mat33d(values[b])
+            free_j = one - fixed[j]
             for l in range(8):
                 J = parents[j, l]
                 wj = weights[j, l]
@@ -454,5 +459,6 @@ def galerkin_accumulate(
                         left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
                         left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
                     )
-                    if coarse_columns[lo * nc + I] == J:
-                        wp.atomic_add(coarse_values, lo * nc + I, type(coarse_values[0])(block))
+                    k = lo * nc + I
+                    if coarse_columns[k] == J:
+                        coarse_values[k] = coarse_values[k] + type(coarse_values[0])(block)

@@ -4,7 +4,7 @@ Voxel meshes nest: merging 2x2x2 cells gives a coarse voxel mesh of the same str
 cell exists where any of its fine cells does). Levels are tied by trilinear interpolation P from
 coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one.
 Their sparsity is that of the coarse voxel mesh; their values are computed on the device
-(kernels/linalg.py galerkin_accumulate) and recomputed after every stiffness assembly
+(kernels/linalg.py galerkin_rows) and recomputed after every stiffness assembly
 (:meth:`refresh`), since
 a coarse operator that lags the fine one (activation stiffens and softens the body) over-corrects
 and makes the V-cycle indefinite. The coarsest level's dense inverses and the smoothers'
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from lcewarp.device import cpu_chunks, run_cpu_chunks
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
@@ -117,7 +118,7 @@ def transpose_prolongation(parents: np.ndarray, weights: np.ndarray, coarse_coun
     entry (fine nodes ascending within a row), from P by rows: parents, weights (fine, 8)."""
     fine = np.repeat(np.arange(len(parents), dtype=np.int32), parents.shape[1])
     coarse, w = parents.ravel(), weights.ravel()
-    keep = coarse >= 0
+    keep = (coarse >= 0) & (w != 0.0)
     fine, coarse, w = fine[keep], coarse[keep], w[keep]
     order = np.lexsort((fine, coarse))
     offsets = np.zeros(coarse_count + 1, dtype=np.int32)
@@ -158,8 +159,9 @@ class MultigridPreconditioner:
     (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
     correction overshoots).
     galerkin: how the first coarse operator is formed. "blocks": P^T A P from the stored fine
-    blocks (kernels/linalg.py galerkin_accumulate, every fine block scattered into up to 64 coarse
-    blocks with atomic adds). "elements": from the fine elements' Gauss point terms, a coarse cell
+    blocks (kernels/linalg.py galerkin_rows: a thread per coarse row gathers the fine blocks it
+    receives; until session 6 every fine block was scattered into up to 64 coarse blocks with
+    atomic adds, which is what the measurements below compare). "elements": from the fine elements' Gauss point terms, a coarse cell
     at a time (kernels/coarsening.py coarse_cell_stiffness: the same operator to round-off, as
     much arithmetic as the fine element stiffness, 8x the block route's, but 1/40 of its atomic
     adds; H100, 100 posts: the whole assembly 27 ms, 39 ms with blocks on the faster H200).
@@ -231,9 +233,14 @@ class MultigridPreconditioner:
                                   cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
             else:
                 values = self.solver.values if k == 1 else fine.values
-                wp.launch(linalg.galerkin_accumulate, dim=fine.model.block_count,
-                          inputs=[fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents, fine.weights,
-                                  lv.model.fixed, lv.row_length, lv.columns], outputs=[lv.values], device=dev)
+                inputs = [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
+                          fine.weights, lv.model.fixed, lv.row_length, lv.columns]
+
+                def rows(chunk, inputs=inputs, lv=lv):
+                    wp.launch(linalg.galerkin_rows, dim=chunk[1], inputs=inputs + [chunk[0]], outputs=[lv.values], device=dev)
+
+                chunks = [(0, lv.model.node_count)] if wp.get_device(dev).is_cuda else cpu_chunks(lv.model.node_count, 64)
+                run_cpu_chunks((linalg.galerkin_rows, lv.values.dtype), rows, chunks)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 
