@@ -6,6 +6,9 @@ can run under ``wp.capture_while`` in a CUDA graph).
 
 ``fixed`` (N,) vec3d holds 1 on constrained components and 0 on free ones; all vectors of the
 solve live in the free subspace (constrained components are zero).
+
+Kernels of independent rows take ``first`` as their last input: thread k handles row first + k,
+so that the CPU can split the rows between threads (lcewarp.device.launch_rows).
 """
 
 from typing import Any
@@ -52,11 +55,12 @@ def bsr_mv_free(
     x: wp.array(dtype=wp.vec3d),
     fixed: wp.array(dtype=wp.vec3d),
     shift: wp.array(dtype=wp.float64),
+    first: int,
     y: wp.array(dtype=wp.vec3d),
 ):
     """y = P (A + shift[0] I) x, P the projection on free components (one thread per block row);
     values mat33d or mat33f (float32 storage), the products summed in float64."""
-    i = wp.tid()
+    i = first + wp.tid()
     y[i] = free_part(row_product(row_length, columns, values, x, shift, i), fixed[i])
 
 
@@ -69,10 +73,11 @@ def residual_free(
     shift: wp.array(dtype=wp.float64),
     rhs: wp.array(dtype=wp.vec3d),
     e: wp.array(dtype=wp.vec3d),
+    first: int,
     r: wp.array(dtype=wp.vec3d),
 ):
     """r = rhs - P (A + shift[0] I) e: the matrix product and the subtraction in one pass."""
-    i = wp.tid()
+    i = first + wp.tid()
     r[i] = rhs[i] - free_part(row_product(row_length, columns, values, e, shift, i), fixed[i])
 
 
@@ -147,10 +152,11 @@ def pcg_update_p(
     rz_new: wp.array(dtype=wp.float64),
     pq: wp.array(dtype=wp.float64),
     z: wp.array(dtype=wp.vec3d),
+    first: int,
     p: wp.array(dtype=wp.vec3d),
 ):
     """p = z + (rz_new / rz) p."""
-    i = wp.tid()
+    i = first + wp.tid()
     if pq[0] <= ZERO:
         return
     p[i] = z[i] + (rz_new[0] / rz[0]) * p[i]
@@ -272,12 +278,13 @@ def restrict(
     weights: wp.array(dtype=wp.float64),
     fine: wp.array(dtype=wp.vec3d),
     coarse_fixed: wp.array(dtype=wp.vec3d),
+    first: int,
     coarse: wp.array(dtype=wp.vec3d),
 ):
     """coarse = P^T fine (P trilinear interpolation from the coarse nodes), one thread per coarse
     node gathering its fine nodes (column c of P, rows offsets[c]..offsets[c + 1]): no atomics,
     so the sum and its rounding are the same on every run."""
-    c = wp.tid()
+    c = first + wp.tid()
     s = wp.vec3d()
     for k in range(offsets[c], offsets[c + 1]):
         s += weights[k] * fine[fine_index[k]]
@@ -291,10 +298,11 @@ def prolong_add(
     weights: wp.array2d(dtype=wp.float64),
     fine_fixed: wp.array(dtype=wp.vec3d),
     base: wp.array(dtype=wp.vec3d),
+    first: int,
     fine: wp.array(dtype=wp.vec3d),
 ):
     """fine = base + P coarse (constrained fine components as in base; fine may be base)."""
-    i = wp.tid()
+    i = first + wp.tid()
     s = wp.vec3d()
     for k in range(8):
         c = parents[i, k]
@@ -341,11 +349,12 @@ def pcg_update_xr(
     pq: wp.array(dtype=wp.float64),
     p: wp.array(dtype=wp.vec3d),
     q: wp.array(dtype=wp.vec3d),
+    first: int,
     x: wp.array(dtype=wp.vec3d),
     r: wp.array(dtype=wp.vec3d),
 ):
     """alpha = rz / pAp; x += alpha p; r -= alpha Ap. Skipped on non-positive curvature."""
-    i = wp.tid()
+    i = first + wp.tid()
     if pq[0] <= ZERO or rz[0] <= ZERO:
         return
     alpha = rz[0] / pq[0]
@@ -364,11 +373,12 @@ def chebyshev_first(
     rhs: wp.array(dtype=wp.vec3d),
     inverse: wp.array(dtype=wp.mat33d),
     b: wp.float64,
+    first: int,
     d: wp.array(dtype=wp.vec3d),
     e: wp.array(dtype=wp.vec3d),
 ):
     """First Chebyshev step from e = 0: d = e = b D^-1 rhs."""
-    i = wp.tid()
+    i = first + wp.tid()
     di = b * (inverse[i] @ rhs[i])
     d[i] = di
     e[i] = di
@@ -386,13 +396,14 @@ def chebyshev_step(
     a: wp.float64,
     b: wp.float64,
     e_in: wp.array(dtype=wp.vec3d),
+    first: int,
     d: wp.array(dtype=wp.vec3d),
     e_out: wp.array(dtype=wp.vec3d),
 ):
     """One Chebyshev smoothing step on D^-1 A, its matrix product included:
     d = a d + b D^-1 (rhs - P (A + shift) e_in); e_out = e_in + d. e_out must not be e_in (the
     product reads the neighbours' e_in while other threads write e_out)."""
-    i = wp.tid()
+    i = first + wp.tid()
     Ae = free_part(row_product(row_length, columns, values, e_in, shift, i), fixed[i])
     di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae))
     d[i] = di

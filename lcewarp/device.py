@@ -89,3 +89,20 @@ def run_cpu_chunks(signature, launch, chunks: list[tuple[int, int]]) -> None:
 
 
 _LOADED: set = set()
+
+
+# Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
+MIN_ROWS_PER_THREAD = 16384
+
+
+def launch_rows(kernel, rows: int, inputs: list, outputs: list, device) -> None:
+    """Launch a kernel of independent rows whose last input is its first row (thread k handles
+    row first + k): one launch on CUDA (also inside a captured graph); on the CPU one launch per
+    core from threads once there are MIN_ROWS_PER_THREAD rows per core (16 posts, 2 cores: a
+    V-cycle 150 -> 105 ms, a matrix product 15 -> 7.3 ms)."""
+    if wp.get_device(device).is_cuda:
+        wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
+        return
+    signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
+    run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
+                   cpu_chunks(rows, MIN_ROWS_PER_THREAD))

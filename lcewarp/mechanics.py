@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from lcewarp.device import cpu_chunks, run_cpu_chunks
+from lcewarp.device import cpu_chunks, launch_rows, run_cpu_chunks
 from lcewarp.kernels import hex8, linalg, stiffness_cpu
 
 
@@ -251,13 +251,8 @@ class EquilibriumSolver:
     def hessian_product(self, x, y) -> None:
         """y = P (H + shift) x with the last assembled Hessian."""
         m = self.model
-        wp.launch(
-            linalg.bsr_mv_free,
-            dim=m.node_count,
-            inputs=[m.row_length, m.columns, self.values, x, m.fixed, self.shift],
-            outputs=[y],
-            device=m.device,
-        )
+        launch_rows(linalg.bsr_mv_free, m.node_count, [m.row_length, m.columns, self.values, x, m.fixed, self.shift], [y],
+                    m.device)
 
     def min_jacobian(self, positions) -> float:
         """Smallest det F over every element's Gauss points and corners."""
@@ -337,11 +332,10 @@ class EquilibriumSolver:
         self.hessian_product(self.cg_p, self.cg_q)
         self._dot_add(self.cg_p, self.cg_q, self.pq)
         n, dev = self.model.node_count, self.model.device
-        wp.launch(linalg.pcg_update_xr, dim=n, inputs=[self.rz, self.pq, self.cg_p, self.cg_q],
-                  outputs=[self.direction, self.cg_r], device=dev)
+        launch_rows(linalg.pcg_update_xr, n, [self.rz, self.pq, self.cg_p, self.cg_q], [self.direction, self.cg_r], dev)
         self._precondition(self.cg_r, self.cg_z)
         self._reduce(linalg.residual_dots_tiled, linalg.residual_dots_serial, [self.cg_r, self.cg_z], [self.rz_new, self.rr])
-        wp.launch(linalg.pcg_update_p, dim=n, inputs=[self.rz, self.rz_new, self.pq, self.cg_z], outputs=[self.cg_p], device=dev)
+        launch_rows(linalg.pcg_update_p, n, [self.rz, self.rz_new, self.pq, self.cg_z], [self.cg_p], dev)
         wp.launch(
             linalg.pcg_advance, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.pq, self.tol2], outputs=[self.counters], device=dev
         )

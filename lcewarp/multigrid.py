@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from lcewarp.device import cpu_chunks, run_cpu_chunks
+from lcewarp.device import cpu_chunks, launch_rows, run_cpu_chunks
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
@@ -304,8 +304,8 @@ class MultigridPreconditioner:
             self.solver.hessian_product(x, y)
             return
         m = lv.model
-        wp.launch(linalg.bsr_mv_free, dim=m.node_count, inputs=[lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift],
-                  outputs=[y], device=m.device)
+        launch_rows(linalg.bsr_mv_free, m.node_count, [lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift], [y],
+                    m.device)
 
     def _inverse(self, k: int):
         return self.solver.block_inverse if k == 0 else self.levels[k].inverse
@@ -350,20 +350,20 @@ class MultigridPreconditioner:
         if from_zero:
             steps = degree - 1
             current = e if steps % 2 == 0 else lv.tmp
-            wp.launch(linalg.chebyshev_first, dim=n, inputs=[rhs, inv, 1.0 / theta], outputs=[lv.d, current], device=dev)
+            launch_rows(linalg.chebyshev_first, n, [rhs, inv, wp.float64(1.0 / theta)], [lv.d, current], dev)
         else:
             steps = degree
             current = e if steps % 2 == 0 else lv.tmp
             # a = 0: the stale (finite) direction in lv.d drops out.
             other = lv.tmp if current is e else e
-            wp.launch(linalg.chebyshev_step, dim=n, inputs=op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current], outputs=[lv.d, other],
-                      device=dev)
+            launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current], [lv.d, other],
+                        dev)
             current, steps = other, steps - 1
         for _ in range(steps):
             other = lv.tmp if current is e else e
             rho_new = 1.0 / (2.0 * sigma - rho)
-            wp.launch(linalg.chebyshev_step, dim=n, inputs=op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
-                      outputs=[lv.d, other], device=dev)
+            launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
+                        [lv.d, other], dev)
             current, rho = other, rho_new
         assert current is e
 
@@ -376,12 +376,11 @@ class MultigridPreconditioner:
                       outputs=[e], device=dev)
             return
         self._smooth(k, rhs, e, from_zero=True)
-        wp.launch(linalg.residual_free, dim=n, inputs=self._operator(k) + [rhs, e], outputs=[lv.r], device=dev)
+        launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev)
         coarse = self.levels[k + 1]
-        wp.launch(linalg.restrict, dim=coarse.model.node_count, inputs=[*lv.restriction, lv.r, coarse.model.fixed],
-                  outputs=[coarse.rhs], device=dev)
+        launch_rows(linalg.restrict, coarse.model.node_count, [*lv.restriction, lv.r, coarse.model.fixed], [coarse.rhs], dev)
         self._vcycle(k + 1, coarse.rhs, coarse.e)
         # The post-smoothing starts from e + P e_coarse, in lv.tmp when its degree is odd (see _smooth).
         start = lv.tmp if self._sweeps(k) % 2 == 1 else e
-        wp.launch(linalg.prolong_add, dim=n, inputs=[coarse.e, lv.parents, lv.weights, m.fixed, e], outputs=[start], device=dev)
+        launch_rows(linalg.prolong_add, n, [coarse.e, lv.parents, lv.weights, m.fixed, e], [start], dev)
         self._smooth(k, rhs, e, from_zero=False)

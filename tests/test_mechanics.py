@@ -500,12 +500,12 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     r = rng.standard_normal((N, 3)) * free_f.reshape(N, 3)
     restricted = wp.zeros(Nc, dtype=wp.vec3d, device=device)
     wp.launch(linalg.restrict, dim=Nc, inputs=[*mg.levels[0].restriction, wp.array(r, dtype=wp.vec3d, device=device),
-                                                coarse.model.fixed], outputs=[restricted], device=device)
+                                                coarse.model.fixed, 0], outputs=[restricted], device=device)
     np.testing.assert_allclose(restricted.numpy().reshape(-1), P.T @ r.reshape(-1), rtol=1e-12, atol=1e-12)
     ec = rng.standard_normal((Nc, 3)) * free_c.reshape(Nc, 3)
     prolonged = wp.zeros(N, dtype=wp.vec3d, device=device)
     wp.launch(linalg.prolong_add, dim=N, inputs=[wp.array(ec, dtype=wp.vec3d, device=device), mg.levels[0].parents,
-                                                  mg.levels[0].weights, model.fixed, prolonged], outputs=[prolonged], device=device)
+                                                  mg.levels[0].weights, model.fixed, prolonged, 0], outputs=[prolonged], device=device)
     np.testing.assert_allclose(prolonged.numpy().reshape(-1), P @ ec.reshape(-1), rtol=1e-12, atol=1e-12)
     # The block-Jacobi inverse follows too.
     i = int(np.nonzero(free_c.reshape(-1, 3).all(axis=1))[0][0])
@@ -571,3 +571,22 @@ def test_solver_options_reject_unknown_methods():
         SolverOptions(stiffness_precision="float16")
     with pytest.raises(ValueError, match="preconditioner"):
         SolverOptions(preconditioner="amg")
+
+
+def test_cpu_row_kernels_split_between_threads_give_the_same_solve(monkeypatch):
+    """On the CPU the matrix products, smoothing steps and transfers run one launch per core from
+    threads once the rows are many: the Newton-PCG solve is the same, bit for bit, as on one thread."""
+    import lcewarp.device as device
+
+    results = []
+    for cores in (1, 3):
+        monkeypatch.setattr(device, "cpu_cores", lambda c=cores: c)
+        monkeypatch.setattr(device, "MIN_ROWS_PER_THREAD", 256)
+        model = post_model("cpu", 12.0, 96.0, 3.0)
+        x = model.mesh.rest_positions[:, 0]
+        state, solver, report = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0), options=SolverOptions(rtol=1e-8))
+        assert solver.multigrid is not None
+        results.append((state.positions.numpy().copy(), report.newton_iterations, report.cg_iterations))
+    assert model.node_count >= 3 * 256
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    assert results[0][1:] == results[1][1:]
