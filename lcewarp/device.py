@@ -59,6 +59,7 @@ def cpu_cores() -> int:
 
 
 _POOL: ThreadPoolExecutor | None = None
+_LOADED: set = set()  # launch signatures whose module is loaded (see run_cpu_chunks)
 
 
 def cpu_chunks(count: int, min_chunk: int) -> list[tuple[int, int]]:
@@ -88,21 +89,18 @@ def run_cpu_chunks(signature, launch, chunks: list[tuple[int, int]]) -> None:
     list(_POOL.map(launch, chunks))
 
 
-_LOADED: set = set()
-
-
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
 MIN_ROWS_PER_THREAD = 16384
 
 
-def launch_rows(kernel, rows: int, inputs: list, outputs: list, device) -> None:
+def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None) -> None:
     """Launch a kernel of independent rows whose last input is its first row (thread k handles
     row first + k): one launch on CUDA (also inside a captured graph); on the CPU one launch per
-    core from threads once there are MIN_ROWS_PER_THREAD rows per core (16 posts, 2 cores: a
-    V-cycle 150 -> 105 ms, a matrix product 15 -> 7.3 ms)."""
+    core from threads once there are min_rows (default MIN_ROWS_PER_THREAD) rows per core (16
+    posts, 2 cores: a V-cycle 150 -> 105 ms, a matrix product 15 -> 7.3 ms)."""
     if wp.get_device(device).is_cuda:
         wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
         return
     signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
     run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
-                   cpu_chunks(rows, MIN_ROWS_PER_THREAD))
+                   cpu_chunks(rows, MIN_ROWS_PER_THREAD if min_rows is None else min_rows))

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from lcewarp.device import cpu_chunks, launch_rows, run_cpu_chunks
+from lcewarp.device import launch_rows
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
@@ -161,8 +161,8 @@ class MultigridPreconditioner:
     galerkin: how the first coarse operator is formed. "blocks": P^T A P from the stored fine
     blocks (kernels/linalg.py galerkin_rows: a thread per coarse row gathers the fine blocks it
     receives; until session 6 every fine block was scattered into up to 64 coarse blocks with
-    atomic adds, which is what the measurements below compare). "elements": from the fine elements' Gauss point terms, a coarse cell
-    at a time (kernels/coarsening.py coarse_cell_stiffness: the same operator to round-off, as
+    atomic adds, which is what the measurements below compare). "elements": from the fine
+    elements' Gauss point terms, a coarse cell at a time (kernels/coarsening.py coarse_cell_stiffness: the same operator to round-off, as
     much arithmetic as the fine element stiffness, 8x the block route's, but 1/40 of its atomic
     adds; H100, 100 posts: the whole assembly 27 ms, 39 ms with blocks on the faster H200).
     "auto": elements on CUDA, where the atomics bound the block route, blocks on the CPU, where
@@ -233,14 +233,10 @@ class MultigridPreconditioner:
                                   cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
             else:
                 values = self.solver.values if k == 1 else fine.values
-                inputs = [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
-                          fine.weights, lv.model.fixed, lv.row_length, lv.columns]
-
-                def rows(chunk, inputs=inputs, lv=lv):
-                    wp.launch(linalg.galerkin_rows, dim=chunk[1], inputs=inputs + [chunk[0]], outputs=[lv.values], device=dev)
-
-                chunks = [(0, lv.model.node_count)] if wp.get_device(dev).is_cuda else cpu_chunks(lv.model.node_count, 64)
-                run_cpu_chunks((linalg.galerkin_rows, lv.values.dtype), rows, chunks)
+                # A coarse row is ~20x a fine row's work: worth a thread from 64 rows on.
+                launch_rows(linalg.galerkin_rows, lv.model.node_count,
+                            [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
+                             fine.weights, lv.model.fixed, lv.row_length, lv.columns], [lv.values], dev, min_rows=64)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 
