@@ -23,7 +23,8 @@ import warp as wp  # noqa: E402
 from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
 from lcewarp.kernels import optics  # noqa: E402
-from lcewarp.light import LightTransport, lamp_pair  # noqa: E402
+from lcewarp.device import cpu_chunks  # noqa: E402
+from lcewarp.light import MIN_RAYS_PER_THREAD, LightTransport, lamp_pair  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
@@ -82,15 +83,16 @@ def main():
                                          inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, 1],
                                          outputs=[light.attenuation], device=device))
     row("BVH refit", light.bvh.refit)
-    row("march, 1 light", launch(optics.march_optical_depth, light.march_inputs(1), march_out))
+    row("march, 1 light", launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out))
     if device == "cpu":
-        row("march, 1 light, one thread per core", lambda: light._march(1), f"{len(light._cpu_chunks())} threads")
-    no_bvh = launch(optics.march_optical_depth, light.march_inputs(1, use_bvh=False), march_out)
+        row("march, 1 light, one thread per core", lambda: light._march(1),
+            f"{len(cpu_chunks(n, MIN_RAYS_PER_THREAD))} threads")
+    no_bvh = launch(optics.march_optical_depth, light.march_inputs(1, use_bvh=False) + [0], march_out)
     no_bvh()
     row("march without BVH, 1 light", no_bvh, f"hexes mean {light.path_steps.numpy().mean():.1f}: rays end where they leave their post")
     row("bare BVH cast, 1 per node", launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]))
     for block_dim in (64, 128):
-        row(f"march, 1 light, block_dim {block_dim}", launch(optics.march_optical_depth, light.march_inputs(1), march_out, block_dim))
+        row(f"march, 1 light, block_dim {block_dim}", launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out, block_dim))
     row("intensity sum", launch(optics.accumulate_intensity, [light.optical_depth[1], 21.0], [state.intensity]))
     print_table("light update, one kernel at a time", rows)
 
@@ -98,10 +100,10 @@ def main():
     # corners (96 B), its 6 face neighbours (24 B) and its attenuation (8 B); a BVH cast is counted
     # apart. The gathered bytes per second against the measured copy bandwidth bound how far a
     # layout change could take the march.
-    wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(1), outputs=march_out, device=device)
+    wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(1) + [0], outputs=march_out, device=device)
     hex_steps = float(light.path_steps.numpy().sum())
     casts_total = float(light.bvh_queries.numpy().sum())
-    march_s = timed(launch(optics.march_optical_depth, light.march_inputs(1), march_out), device, repeats=a.repeats)
+    march_s = timed(launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out), device, repeats=a.repeats)
     bare_s = timed(launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device,
                    repeats=a.repeats)
     cast_s = casts_total / n * bare_s
@@ -131,11 +133,11 @@ def main():
                 continue
             other.update(state, 0.0)
             out = [other.optical_depth[1], other.path_steps, other.bvh_queries]
-            wp.launch(optics.march_optical_depth, dim=n, inputs=other.march_inputs(1), outputs=out, device=device)
+            wp.launch(optics.march_optical_depth, dim=n, inputs=other.march_inputs(1) + [0], outputs=out, device=device)
             differ = int((np.abs(other.optical_depth[1].numpy() - reference) > 1e-4).sum())
             rows.append({
                 "BVH": constructor, "leaf": leaf or "default",
-                "march ms": f"{1e3 * timed(launch(optics.march_optical_depth, other.march_inputs(1), out), device, repeats=a.repeats):.3f}",
+                "march ms": f"{1e3 * timed(launch(optics.march_optical_depth, other.march_inputs(1) + [0], out), device, repeats=a.repeats):.3f}",
                 "bare cast ms": f"{1e3 * timed(launch(bare_cast, [other.points, other.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device, repeats=a.repeats):.3f}",
                 "refit ms": f"{1e3 * timed(other.bvh.refit, device, repeats=a.repeats):.3f}",
                 "depths differ (nodes)": differ,

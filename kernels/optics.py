@@ -226,11 +226,12 @@ def march_optical_depth(
 
     The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
     doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
-    float64. offset (um) moves the start of a BVH query off the surface just left. A BVH hit on another structure is followed only
-    with inter_shadowing, a hit on the ray's own structure only with self_shadowing; a hit that
-    is not followed is passed through (the query restarts beyond it). path_steps counts the hexes
-    and bvh_queries the BVH ray casts (hits and the final miss) of each ray: what the march costs.
-    Thread k marches node first_node + k (the CPU splits the nodes between threads).
+    float64. offset (um) moves the start of a BVH query off the surface just left. A BVH hit on
+    another structure is followed only with inter_shadowing, a hit on the ray's own structure
+    only with self_shadowing; a hit that is not followed is passed through (the query restarts
+    beyond it). path_steps counts the hexes and bvh_queries the BVH ray casts (hits and the
+    final miss) of each ray: what the march costs. Thread k marches node first_node + k (the CPU
+    splits the nodes between threads).
     """
     i = first_node + wp.tid()
     w = toward_light

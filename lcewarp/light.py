@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from lcewarp.device import cpu_chunks, run_cpu_chunks
+from lcewarp.device import launch_rows
 from lcewarp.kernels import optics
 
 
@@ -86,6 +86,10 @@ def ray_space(toward_light) -> optics.RaySpace:
     ray.kx, ray.ky, ray.kz = kx, ky, kz
     ray.shear = wp.vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz])
     return ray
+
+
+# A march costs ~3 us per ray on the CPU: a thread is worth its dispatch from 8,192 rays on.
+MIN_RAYS_PER_THREAD = 8192
 
 
 class LightTransport:
@@ -194,28 +198,15 @@ class LightTransport:
             self._fresh[k] = True
 
     def _march(self, k: int) -> None:
-        """Light k's optical depths by the march. On the CPU the nodes are split into one launch per
-        core, run from threads (a Warp CPU launch is one thread and releases the GIL; the rays are
-        independent and write disjoint entries)."""
+        """Light k's optical depths by the march: one launch on CUDA; on the CPU one launch per core
+        from threads once there are MIN_RAYS_PER_THREAD rays per core (the rays are independent)."""
         m = self.model
-        outputs = [self.optical_depth[k], self.path_steps, self.bvh_queries]
+        launch_rows(optics.march_optical_depth, m.node_count, self.march_inputs(k),
+                    [self.optical_depth[k], self.path_steps, self.bvh_queries], m.device, min_rows=MIN_RAYS_PER_THREAD)
 
-        def launch(chunk):
-            first, count = chunk
-            wp.launch(optics.march_optical_depth, dim=count, inputs=self.march_inputs(k, first_node=first), outputs=outputs,
-                      device=m.device)
-
-        run_cpu_chunks(optics.march_optical_depth, launch, self._cpu_chunks())
-
-    def _cpu_chunks(self) -> list[tuple[int, int]]:
-        """(first node, count) of each CPU thread's share of the rays: one per available core,
-        at least 8,192 rays each; a single launch on CUDA."""
-        n = self.model.node_count
-        return [(0, n)] if self.model.device != "cpu" else cpu_chunks(n, 8192)
-
-    def march_inputs(self, k: int, use_bvh: bool | None = None, first_node: int = 0) -> list:
-        """The inputs of kernels/optics.py march_optical_depth for light k, from node first_node
-        on (use_bvh=False: rays end where they leave their structure, for profiling)."""
+    def march_inputs(self, k: int, use_bvh: bool | None = None) -> list:
+        """The inputs of kernels/optics.py march_optical_depth for light k but its last, the first
+        node (use_bvh=False: rays end where they leave their structure, for profiling)."""
         m = self.model
         use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
@@ -223,7 +214,6 @@ class LightTransport:
             self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
-            int(first_node),
         ]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:

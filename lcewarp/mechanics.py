@@ -202,30 +202,25 @@ class EquilibriumSolver:
         """Stiffness blocks at ``positions`` into ``self.values`` (nothing else)."""
         m = self.model
         self.values.zero_()
-        terms_inputs = [m.rest_positions, positions, m.hexes, trans_fraction, self.material_params]
+        # The Gauss point terms are independent: one launch on CUDA, one per core on the CPU.
+        launch_rows(hex8.gauss_point_terms, m.element_count * 8, [m.rest_positions, positions, m.hexes, trans_fraction,
+                    self.material_params], [self.gauss_terms], m.device, min_rows=2048)
         if wp.get_device(m.device).is_cuda:
-            wp.launch(hex8.gauss_point_terms, dim=m.element_count * 8, inputs=terms_inputs + [0], outputs=[self.gauss_terms],
-                      device=m.device)
             # 36 threads per element (one per block pair).
             wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
                       inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks], outputs=[self.values],
                       device=m.device)
             return
         # On the CPU one thread per element, which computes each Gauss point's shape gradients once
-        # instead of once per block (1.6x faster on one post), and one launch per core from threads:
-        # the Gauss points split freely, the elements by groups that share no node, whose blocks are
-        # distinct, so that the threads' adds never meet.
-        def terms(chunk):
-            wp.launch(hex8.gauss_point_terms, dim=chunk[1], inputs=terms_inputs + [chunk[0]], outputs=[self.gauss_terms],
-                      device=m.device)
-
+        # instead of once per block (1.6x faster on one post), and one launch per core from threads
+        # by groups of elements that share no node, whose blocks are distinct, so that the threads'
+        # adds never meet.
         def blocks(group, chunk):
             first, count = chunk
             wp.launch(stiffness_cpu.element_stiffness_per_element, dim=count,
                       inputs=[group[first:first + count], m.director, self.material_params, self.gauss_terms, m.element_blocks],
                       outputs=[self.values], device=m.device)
 
-        run_cpu_chunks(hex8.gauss_point_terms, terms, cpu_chunks(m.element_count * 8, 2048))
         for group in m.element_groups:
             run_cpu_chunks((stiffness_cpu.element_stiffness_per_element, self.values.dtype),
                            lambda chunk, group=group: blocks(group, chunk), cpu_chunks(len(group), 64))

@@ -470,18 +470,21 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
     and the depths are those of a single launch, bit for bit."""
     import os
 
+    from lcewarp.device import cpu_chunks
+    from lcewarp.light import MIN_RAYS_PER_THREAD
+
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
     model = post("cpu", height=150.0, centers=((0.0, 0.0), (45.0, 0.0), (90.0, 0.0), (135.0, 0.0)))
     assert model.node_count >= 3 * 8192
     light = LightTransport(model, [DirectionalLight((1.0, 0.2, -0.3), 1.0)])
-    chunks = light._cpu_chunks()
+    chunks = cpu_chunks(model.node_count, MIN_RAYS_PER_THREAD)
     assert len(chunks) == 3 and chunks[0][0] == 0
     assert all(a + n == b for (a, n), (b, _) in zip(chunks[:-1], chunks[1:])) and sum(n for _, n in chunks) == model.node_count
     state = State(model, trans_fraction=np.linspace(0.3, 1.0, model.node_count))
     light.optical_depths(state, [0])
     threaded = light.optical_depth[0].numpy().copy()
     single = wp.zeros(model.node_count, dtype=wp.float64, device="cpu")
-    wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0),
+    wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0) + [0],
               outputs=[single, light.path_steps, light.bvh_queries], device="cpu")
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
