@@ -106,6 +106,7 @@ def build(scene: Scene, device: str | None = None) -> Setup:
                                      stiffness_precision=sim.stiffness_precision), tau_reference=m.tau_reference,
         temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
         skip_steady=plan.ran("skip_steady"), light_transport=sim.light_transport,
+        light_cutoff=sim.light_cutoff,
     )
     surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
     return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects,

@@ -61,6 +61,10 @@ class SimulationSection(_Section):
     stiffness_precision: Literal["float64", "float32"] = "float64"
     # Light transport: ray march hex by hex (exact path lengths) or SPEC's upstream recursion (lcewarp/light.py).
     light_transport: Literal["march", "recursion"] = "march"
+    # A ray stops once the light it would carry is below this fraction of the incident intensity
+    # (optical depth ln(1/light_cutoff)): a node deeper in shadow gets less than light_cutoff * I0.
+    # 1e-11 (depth 25) changes no result; 1e-6 (depth 14) saves ~10% of the march, 1e-5 ~20%.
+    light_cutoff: Annotated[float, Field(gt=0, le=1e-2)] = 1e-11
     # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.
     temperature_schedule: list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None = None
 

@@ -142,7 +142,9 @@ class Simulation:
     photobleaching: see LightTransport; relaxation: thermal relaxation (False: tau = infinity);
     temperature_dependence: tau(T) by Arrhenius (material.tau = "arrhenius"); thermal_actuation:
     bulk order loss S(T)/S(T0) as the temperature changes; skip_steady: see module docstring;
-    coupling: 'split' | 'predictor-corrector'; tau_reference: tau at 60 C (s).
+    coupling: 'split' | 'predictor-corrector'; tau_reference: tau at 60 C (s); light_transport:
+    'march' | 'recursion'; light_cutoff: rays stop where their light falls below this fraction of
+    the incident (LightTransport's max_optical_depth = ln(1/light_cutoff)).
     """
 
     def __init__(
@@ -165,6 +167,7 @@ class Simulation:
         skip_steady: bool = True,
         check_jacobian: bool = True,
         light_transport: str = "march",
+        light_cutoff: float = 1e-11,
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
@@ -183,7 +186,8 @@ class Simulation:
         self._previous_dt = None  # dt of the last lit split step (for the step-error estimate)
         self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
         self.light = LightTransport(model, lights, photobleaching=photobleaching, inter_shadowing=inter_shadowing,
-                                    self_shadowing=self_shadowing, transport=light_transport)
+                                    self_shadowing=self_shadowing, transport=light_transport,
+                                    max_optical_depth=math.log(1.0 / light_cutoff))
         self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
         self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
         self.shape_history = ShapeHistory(model) if mechanics else None

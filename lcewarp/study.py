@@ -10,6 +10,7 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``precision``: stiffness blocks stored in float32 or float64 (forces and the convergence test
   stay float64, so the answer is the same to rtol: this knob shows cost only);
 - ``light_transport``: SPEC's upstream recursion and the hex-by-hex ray march (exact path lengths);
+- ``light_cutoff``: the fraction of the incident light below which a ray stops, 1e-3 ... 1e-11;
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.
 
 The error of a run is measured against the most accurate run of its ladder (finest voxel,
@@ -38,7 +39,7 @@ import numpy as np
 
 from lcewarp.scene import Scene, load_scene
 
-KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "precision", "light_transport", "model")
+KNOBS = ("voxel", "dt", "rtol", "coupling", "preconditioner", "precision", "light_transport", "light_cutoff", "model")
 
 
 @dataclass
@@ -65,6 +66,7 @@ def ladders(scene: Scene) -> dict[str, list]:
         "preconditioner": ["jacobi", "multigrid"],
         "precision": ["float32", "float64"],
         "light_transport": ["recursion", "march"],
+        "light_cutoff": [1e-3, 1e-5, 1e-8, 1e-11],
         "model": ["analytic", "discrete", "fem"],
     }
 
@@ -75,8 +77,8 @@ def _override(knob: str, value, scene: Scene) -> list[str]:
     if knob == "dt":
         frame = max(scene.output.frame_every, value)
         return [f"simulation.dt={value}", f"output.frame_every={frame}"]
-    if knob == "rtol":
-        return [f"simulation.rtol={value}"]
+    if knob in ("rtol", "light_cutoff"):
+        return [f"simulation.{knob}={value}"]
     if knob in ("coupling", "model", "preconditioner", "light_transport"):
         return [f'simulation.{knob}="{value}"']
     if knob == "precision":

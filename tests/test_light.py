@@ -50,6 +50,24 @@ def test_fresh_material_attenuates_as_beer_lambert(device, direction):
     assert np.abs(intensity - expected)[significant].max() < 1e-6  # float32 ray geometry
 
 
+def test_light_cutoff_drops_only_light_below_it(device):
+    """Rays stop in the first hex that takes their depth past ln(1/light_cutoff): a node whose
+    exact depth s/l_B is below that keeps its light exactly; a deeper one gets a depth between
+    the cap and the cap plus one hex (0.6 here), so less than light_cutoff * I0."""
+    model = post(device, size=60.0, height=30.0)
+    X = model.mesh.rest_positions
+    exact = (30.0 - X[:, 0]) / L_B  # light from +x through fresh material: depth 0 ... 12
+    cutoff = 1e-3
+    cap = math.log(1.0 / cutoff)
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 1.0)], mechanics=False, light_cutoff=cutoff)
+    sim.light.optical_depths(State(model), [0])
+    depth = sim.light.optical_depth[0].numpy()
+    shallow, deep = exact <= cap, exact > cap + 0.61
+    assert shallow.sum() > 0 and deep.sum() > 0
+    assert np.abs(depth - exact)[shallow].max() < 1e-5
+    assert np.all(depth[deep] >= cap) and np.all(depth[deep] <= cap + 0.61) and np.all(depth[deep] < exact[deep] - 0.5)
+
+
 def test_frozen_attenuation_ignores_bleaching(device):
     model = post(device)
     state = State(model, trans_fraction=0.3)

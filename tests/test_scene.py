@@ -41,6 +41,7 @@ BAD = [
     ({"simulation": {"voxel": 50.0}}, "larger than the post size"),
     ({"simulation": {"preconditioner": "amg"}}, "simulation.preconditioner"),
     ({"simulation": {"light_transport": "monte-carlo"}}, "simulation.light_transport"),
+    ({"simulation": {"light_cutoff": 0.5}}, "simulation.light_cutoff"),
     ({"simulation": {"stiffness_precision": "float16"}}, "simulation.stiffness_precision"),
     ({"material": {"mu": 0.0}}, "material.mu"),
     ({"material": {"Im": 2.0}}, "material.Im"),
