@@ -13,6 +13,7 @@ and the intensity sum.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from lcewarp.state import State  # noqa: E402
 
 
 def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 0.0, -0.1), fresh: bool = False,
-             shape: str = "square", bvh: str | None = None, self_shadowing: bool = True):
+             shape: str = "square", bvh: str | None = None, self_shadowing: bool = True, light_cutoff: float = 1e-11):
     mesh = post_array_mesh(posts, spacing=75.0, shape=shape)
     model = Model(mesh, device=device)
     lights = lamp_pair(direction, 42.0)
@@ -39,7 +40,10 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     exact = LightTransport(model, lights, **options)
     exact.update(state, 0.0)
     reference = state.intensity.numpy().copy()
-    light = exact if transport == "march" else LightTransport(model, lights, transport=transport, **options)
+    # The reference stops rays at depth 25; a row's light cutoff stops them at ln(1/cutoff).
+    depth = math.log(1.0 / light_cutoff)
+    light = (exact if transport == "march" and light_cutoff <= 1e-11 else
+             LightTransport(model, lights, transport=transport, max_optical_depth=depth, **options))
 
     def step():
         light.invalidate()
@@ -53,6 +57,7 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     return {
         "posts": posts,
         "transport": transport,
+        "light cutoff": f"{light_cutoff:.0e}",
         "max |dI|/I0 vs march": f"{error:.1e}",
         "nodes": model.node_count,
         "boundary tris": len(mesh.boundary_quads) * 2,
@@ -74,12 +79,14 @@ def main():
     p.add_argument("--shape", default="square", choices=["square", "circle"])
     p.add_argument("--no-self-shadowing", action="store_true",
                    help="pass hits on a ray's own post through, as runs of straight posts do (auto effects)")
+    p.add_argument("--light-cutoffs", default="1e-11",
+                   help="comma list of simulation.light_cutoff values (rays stop below this fraction of I0)")
     p.add_argument("--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: Warp's for the device)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing)
-            for n in a.posts for t in a.transports.split(",")]
+    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing, float(c))
+            for n in a.posts for t in a.transports.split(",") for c in a.light_cutoffs.split(",")]
     print_table(f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
                 f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'default'}, "
                 f"self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, float64 depths); "
