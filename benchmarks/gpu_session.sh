@@ -96,7 +96,7 @@ versus)
   cp -r "$HOME/old/lcewarp" "$HOME/oldpkg/" && cp -r "$HOME/old/kernels" "$HOME/oldpkg/lcewarp/kernels"
   light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
   (cd "$HOME" && PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=90 run python3 "$HOME/old/benchmarks/bench_light.py" $light)
-  T=120 run python3 benchmarks/bench_light.py $light --light-cutoffs 1e-11,1e-6,1e-5
+  T=90 run python3 benchmarks/bench_light.py $light
   T=90 run python3 benchmarks/light_profile.py --device cuda --posts 400 --repeats 5 --constructors lbvh
   (cd "$HOME" && PYTHONPATH="$HOME/oldpkg:$PYTHONPATH" T=60 run python3 "$HOME/old/benchmarks/bench_peers.py" --device cuda --n 10 --repeats 3)
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
