@@ -197,6 +197,68 @@ def first_element(
     return -1
 
 
+@wp.func
+def box_exit(p: wp.vec3, w: wp.vec3, lower: wp.vec3, upper: wp.vec3) -> float:
+    """Distance (um) along the unit w from p, inside the box [lower, upper], to where it leaves the box."""
+    t = float(1.0e30)
+    for k in range(3):
+        if w[k] > 0.0:
+            t = wp.min(t, (upper[k] - p[k]) / w[k])
+        elif w[k] < 0.0:
+            t = wp.min(t, (lower[k] - p[k]) / w[k])
+    return wp.max(t, 0.0)
+
+
+@wp.kernel(enable_backward=False)
+def structure_bounds(
+    points: wp.array(dtype=wp.vec3),
+    node_structure: wp.array(dtype=wp.int32),
+    chunk: int,
+    lower: wp.array(dtype=wp.vec3),
+    upper: wp.array(dtype=wp.vec3),
+):
+    """Axis-aligned bounds (um) of each structure's nodes (lower, upper preset to +-inf). Thread k
+    folds nodes [k chunk, (k + 1) chunk) and merges per structure with one atomic each: a structure's
+    nodes are contiguous, so there are few atomics and little contention."""
+    begin = wp.tid() * chunk
+    end = wp.min(begin + chunk, points.shape[0])
+    s = node_structure[begin]
+    lo = points[begin]
+    hi = lo
+    for i in range(begin + 1, end):
+        if node_structure[i] != s:
+            wp.atomic_min(lower, s, lo)
+            wp.atomic_max(upper, s, hi)
+            s = node_structure[i]
+            lo = points[i]
+            hi = lo
+        lo = wp.min(lo, points[i])
+        hi = wp.max(hi, points[i])
+    wp.atomic_min(lower, s, lo)
+    wp.atomic_max(upper, s, hi)
+
+
+@wp.kernel(enable_backward=False)
+def isolated_structures(
+    lower: wp.array(dtype=wp.vec3),
+    upper: wp.array(dtype=wp.vec3),
+    pad: float,
+    isolated: wp.array(dtype=wp.int32),
+):
+    """isolated[s] = 1 if structure s's bounds, grown by pad (um), meet no other structure's grown
+    bounds: then only s's own faces lie in its box, and a ray of s that may pass through them
+    (self-shadowing off) can start its BVH query where it leaves the box."""
+    s = wp.tid()
+    free = int(1)
+    for t in range(lower.shape[0]):
+        if t != s:
+            gap = wp.max(lower[t] - upper[s], lower[s] - upper[t])
+            if wp.max(wp.max(gap[0], gap[1]), gap[2]) <= 2.0 * pad:
+                free = 0
+                break
+    isolated[s] = free
+
+
 @wp.kernel(enable_backward=False)
 def march_optical_depth(
     points: wp.array(dtype=wp.vec3),
@@ -213,6 +275,9 @@ def march_optical_depth(
     node_structure: wp.array(dtype=wp.int32),
     inter_shadowing: int,
     self_shadowing: int,
+    structure_lower: wp.array(dtype=wp.vec3),
+    structure_upper: wp.array(dtype=wp.vec3),
+    structure_isolated: wp.array(dtype=wp.int32),
     toward_light: wp.vec3,
     ray: RaySpace,
     max_optical_depth: wp.float64,
@@ -232,6 +297,12 @@ def march_optical_depth(
     beyond it). path_steps counts the hexes and bvh_queries the BVH ray casts (hits and the
     final miss) of each ray: what the march costs. Thread k marches node first_node + k (the CPU
     splits the nodes between threads).
+
+    Without self-shadowing, a ray leaving an isolated structure (structure_isolated, from
+    isolated_structures with pad = 2 offset) first jumps to where it leaves the structure's bounds
+    grown by offset: its own faces, all it could meet there, would only be passed through, one BVH
+    query each (a bent voxel post's staircase surface made some rays take hundreds). The query
+    then starts within 2 offsets of the bounds, where no other structure's face can be.
     """
     i = first_node + wp.tid()
     w = toward_light
@@ -243,6 +314,7 @@ def march_optical_depth(
     stalls = int(0)
     skip = STALL_SKIP * offset
     previous = int(-1)
+    left_own_box = int(0)
     while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
         # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
         # the rays of a GPU warp together: they cast into the BVH at the same time afterwards,
@@ -271,6 +343,12 @@ def march_optical_depth(
         if stalls >= MAX_STALLS:
             p = p + skip * w
             stalls = 0
+        if self_shadowing == 0 and left_own_box == 0:
+            left_own_box = 1
+            s = node_structure[i]
+            if structure_isolated[s] != 0:
+                grow = wp.vec3(offset)
+                p = p + box_exit(p, w, structure_lower[s] - grow, structure_upper[s] + grow) * w
         start = p + offset * w
         q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
         queries += 1

@@ -90,6 +90,8 @@ def ray_space(toward_light) -> optics.RaySpace:
 
 # A march costs ~3 us per ray on the CPU: a thread is worth its dispatch from 8,192 rays on.
 MIN_RAYS_PER_THREAD = 8192
+# Nodes per thread of the structure bounds (a few atomics per thread, none contended).
+BOUNDS_CHUNK = 256
 
 
 class LightTransport:
@@ -157,11 +159,18 @@ class LightTransport:
             needs_bvh = inter_shadowing or self_shadowing
             self.bvh = (wp.Mesh(points=self.points, indices=model.boundary_triangles, bvh_constructor=bvh_constructor)
                         if needs_bvh else None)
+            # Bounds of each structure, and whether they meet no other's: without self-shadowing a
+            # ray leaving an isolated structure starts its BVH query where it leaves the bounds.
+            self.skips_own_bounds = self.bvh is not None and not self_shadowing
+            structures = model.mesh.structure_count if self.skips_own_bounds else 1
+            self.structure_lower = wp.zeros(structures, dtype=wp.vec3)
+            self.structure_upper = wp.zeros(structures, dtype=wp.vec3)
+            self.structure_isolated = wp.zeros(structures, dtype=wp.int32)
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
-        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "recursion": 0}
+        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "bounds": 0, "recursion": 0}
 
     def invalidate(self) -> None:
         """The shape or the chemistry changed: optical depths must be recomputed when next needed."""
@@ -181,6 +190,16 @@ class LightTransport:
         if self.bvh is not None:
             self.bvh.refit()
             self.kernel_launches["refit"] += 1
+        if self.skips_own_bounds:
+            self.structure_lower.fill_(wp.vec3(np.inf))
+            self.structure_upper.fill_(wp.vec3(-np.inf))
+            chunks = (m.node_count + BOUNDS_CHUNK - 1) // BOUNDS_CHUNK
+            wp.launch(optics.structure_bounds, dim=chunks, inputs=[self.points, m.structure_of_node, BOUNDS_CHUNK],
+                      outputs=[self.structure_lower, self.structure_upper], device=m.device)
+            wp.launch(optics.isolated_structures, dim=len(self.structure_isolated),
+                      inputs=[self.structure_lower, self.structure_upper, 2.0 * float(self.offset)],
+                      outputs=[self.structure_isolated], device=m.device)
+            self.kernel_launches["bounds"] += 1
 
     def optical_depths(self, state, which) -> None:
         """Recompute the optical depth of the lights with indices in `which` if stale."""
@@ -213,6 +232,7 @@ class LightTransport:
             self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
             self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
+            self.structure_lower, self.structure_upper, self.structure_isolated,
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
         ]
 

@@ -165,6 +165,63 @@ def test_non_convex_structure_shadows_itself(device):
     assert np.allclose(without, 1.0)
 
 
+def _u_and_posts(device, inner: bool):
+    """The U of the test above, a 12 um square post 1.5 um upstream of its open side (+x) and,
+    if inner, a 6 um post standing in the U's gap (inside the U's bounds)."""
+    cells = np.zeros((10, 2, 5), dtype=bool)
+    cells[:3, :, :] = True
+    cells[7:, :, :] = True
+    cells[:, :, 0] = True
+    structures = [StructureCells(cells, np.zeros(3), 3.0, np.array([0, 0, 1.0])),
+                  post_structure("square", 12.0, 15.0, 3.0, center=(37.5, 3.0), name="upstream")]
+    if inner:
+        structures.append(post_structure("square", 6.0, 15.0, 3.0, center=(15.0, 3.0), name="inner"))
+    return Model(build_hex_mesh(structures), device=device)
+
+
+def test_structure_bounds_and_isolation(device):
+    model = post(device, centers=((0.0, 0.0), (100.0, 0.0), (200.0, 0.0)))
+    light = LightTransport(model, [DirectionalLight((-1.0, 0.0, 0.0), 1.0)], self_shadowing=False)
+    state = State(model)
+    X = state.positions.numpy()
+    X[model.mesh.structure_of_node == 1, 0] -= 75.0  # post 1 now reaches into post 0's box (x up to 15 um)
+    state.positions.assign(X)
+    light._prepare(state)
+    for s in range(3):
+        mine = X[model.mesh.structure_of_node == s]
+        np.testing.assert_allclose(light.structure_lower.numpy()[s], mine.min(axis=0), atol=1e-5)
+        np.testing.assert_allclose(light.structure_upper.numpy()[s], mine.max(axis=0), atol=1e-5)
+    assert light.structure_isolated.numpy().tolist() == [0, 0, 1]
+
+
+@pytest.mark.parametrize("inner", [False, True])
+def test_skipping_its_own_bounds_changes_only_the_cost_of_a_ray(device, inner):
+    """Without self-shadowing a ray passes through its own structure's faces; jumping to where it
+    leaves the structure's bounds must give the same depths with fewer BVH casts. The U's back
+    pillar is lit through its own front pillar (passed through), the upstream post (12 um) and,
+    if there is one, the post inside the U's gap (6 um): then the U is not isolated."""
+    model = _u_and_posts(device, inner)
+    light = LightTransport(model, [DirectionalLight((-1.0, 0.0, 0.0), 1.0)], self_shadowing=False)
+    light._prepare(State(model))
+    assert light.structure_isolated.numpy().tolist() == ([0, 1, 0] if inner else [1, 1])
+    n = model.node_count
+    runs = {}
+    for skip in (True, False):
+        if not skip:
+            light.structure_isolated.zero_()
+        depth, steps, casts = (wp.zeros(n, dtype=t, device=device) for t in (wp.float64, wp.int32, wp.int32))
+        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts],
+                  device=device)
+        runs[skip] = depth.numpy(), casts.numpy()
+    X = model.mesh.rest_positions
+    probe = (model.mesh.structure_of_node == 0) & np.isclose(X[:, 0], 9.0) & (X[:, 2] >= 6.0) & (X[:, 2] <= 12.0)
+    np.testing.assert_allclose(runs[True][0][probe], (18.0 if inner else 12.0) / L_B, rtol=1e-6)
+    np.testing.assert_allclose(runs[True][0], runs[False][0], atol=1e-5)
+    if not inner:
+        assert np.all(runs[True][1][probe] == 2) and np.all(runs[False][1][probe] == 4)
+        assert runs[True][1].sum() < runs[False][1].sum()
+
+
 def _rotation(axis, degrees):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     a = math.radians(degrees)
