@@ -36,7 +36,7 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     trans = np.ones(model.node_count) if fresh else rng.uniform(0.3, 1.0, model.node_count)
     state = State(model, trans_fraction=trans)
     # The march: exact path lengths (checked against trimesh).
-    options = {"self_shadowing": self_shadowing, "bvh_constructor": bvh}
+    options = {"self_shadowing": self_shadowing, **({"bvh_constructor": bvh} if bvh else {})}
     exact = LightTransport(model, lights, **options)
     exact.update(state, 0.0)
     reference = state.intensity.numpy().copy()
@@ -81,14 +81,14 @@ def main():
                    help="pass hits on a ray's own post through, as runs of straight posts do (auto effects)")
     p.add_argument("--light-cutoffs", default="1e-11",
                    help="comma list of simulation.light_cutoff values (rays stop below this fraction of I0)")
-    p.add_argument("--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: Warp's for the device)")
+    p.add_argument("--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: LightTransport's, sah)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
     rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing, float(c))
             for n in a.posts for t in a.transports.split(",") for c in a.light_cutoffs.split(",")]
     print_table(f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
-                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'default'}, "
+                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'sah (default)'}, "
                 f"self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, float64 depths); "
                 "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
 

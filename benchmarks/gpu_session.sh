@@ -15,7 +15,7 @@
 #   bash benchmarks/gpu_session.sh study16 OUT       # the 16-post string study on CUDA
 #   bash benchmarks/gpu_session.sh lightprofile OUT  # light_profile 400 posts (kernel by kernel, BVH settings), bvh_check
 #   OLD=tarball bash benchmarks/gpu_session.sh versus OUT  # an older main beside this one: bench_light 400, bench_peers, profile_newton
-#   bash benchmarks/gpu_session.sh light400 OUT      # issue 3 in one call: bench_light 400 (run's scene, lbvh and sah; bench_light's own),
+#   bash benchmarks/gpu_session.sh light400 OUT      # issue 3 in one call: bench_light 400 (run's scene, sah and lbvh; bench_light's own),
 #                                                    # light_in_run 400, bvh_check, the CUDA light tests
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
@@ -106,7 +106,7 @@ versus)
 light400)
   light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
   T=120 run python3 benchmarks/bench_light.py $light --light-cutoffs 1e-11,1e-6,1e-5
-  T=90 run python3 benchmarks/bench_light.py $light --bvh sah
+  T=90 run python3 benchmarks/bench_light.py $light --bvh lbvh
   T=90 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march
   T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=60 run python3 benchmarks/bvh_check.py --device cuda
