@@ -18,6 +18,7 @@
 #   bash benchmarks/gpu_session.sh light400 OUT      # issue 3 in one call: bench_light 400 (run's scene, sah and lbvh; bench_light's own),
 #                                                    # light_in_run 400, bvh_check, the CUDA light tests
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
+#   bash benchmarks/gpu_session.sh first OUT PEERS   # the most wanted numbers of issues 3 and 7 in one 10-minute call
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 set -u
 stage=$1; out=$2
@@ -111,6 +112,20 @@ light400)
   T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=60 run python3 benchmarks/bvh_check.py --device cuda
   T=150 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
+  ;;
+first)
+  light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  T=100 run python3 benchmarks/bench_light.py $light --light-cutoffs 1e-11,1e-5
+  T=60 run python3 benchmarks/bench_light.py $light --bvh lbvh
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  if ls "$3"/*.whl >/dev/null 2>&1; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
+  fi
+  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=90 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
+  T=90 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
+  T=30 run python3 benchmarks/bvh_check.py --device cuda
   ;;
 peersnow)
   bash "$0" peers "$out" "$3"
