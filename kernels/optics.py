@@ -247,7 +247,8 @@ def isolated_structures(
 ):
     """isolated[s] = 1 if structure s's bounds, grown by pad (um), meet no other structure's grown
     bounds: then only s's own faces lie in its box, and a ray of s that may pass through them
-    (self-shadowing off) can start its BVH query where it leaves the box."""
+    (self-shadowing off) can start its BVH query where it leaves the box. Each thread tests all
+    boxes: S^2 tests for S structures, 10^6 at 1000 posts, well under a millisecond on a GPU."""
     s = wp.tid()
     free = int(1)
     for t in range(lower.shape[0]):
