@@ -28,7 +28,7 @@ def _run(args) -> int:
     print(f"  ran: {ran}" + (f"; not run: {skipped}" if skipped else ""))
     sim = scene.simulation
     if sim.model == "fem":
-        print(f"  methods: light transport {sim.light_transport}, coupling {sim.coupling}, "
+        print(f"  methods: light transport {sim.light_transport} (cutoff {sim.light_cutoff:g} I0), coupling {sim.coupling}, "
               f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}")
     log = result.log
     if log is not None and log.mechanics_solves:
