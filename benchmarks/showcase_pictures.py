@@ -1,5 +1,6 @@
 """Pictures of a showcase run for the README: tip trajectories, a 3D snapshot at the end of the
-light and the top-view pattern at 0, 40, 120 and 240 s, plus the USD stage's size if one exists.
+light (the whole array, and the 4 x 4 posts at the corner that meets the light first), the
+top-view pattern at 0, 40, 120 and 240 s, plus the USD stage's size if one exists.
 
     python benchmarks/showcase_pictures.py RUN_DIR OUT_DIR
 """
@@ -9,7 +10,24 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import h5py
+import numpy as np
+
 from lcewarp.record.plots import plot_pattern, plot_snapshot
+
+
+def lit_corner(h5, posts: int = 4):
+    """(x_min, x_max, y_min, y_max) um around the posts x posts nearest the light's corner."""
+    with h5py.File(h5, "r") as f:
+        centres = f["rest_centers"][...][:, :2]
+        d = f["lights/direction"][...][:, :2].mean(axis=0)
+    corner = centres[np.argmin(centres @ d)]
+    gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    spacing = gaps[gaps > 0].min()
+    reach = (posts - 0.5) * spacing
+    x = (corner[0] - spacing / 2, corner[0] + reach) if d[0] >= 0 else (corner[0] - reach, corner[0] + spacing / 2)
+    y = (corner[1] - spacing / 2, corner[1] + reach) if d[1] >= 0 else (corner[1] - reach, corner[1] + spacing / 2)
+    return (*x, *y), float(np.degrees(np.arctan2(-d[1], -d[0])))
 
 
 def main():
@@ -18,6 +36,9 @@ def main():
     for png in run_dir.glob("*_trajectory.png"):
         (out / png.name).write_bytes(png.read_bytes())
     plot_snapshot(h5, 120.0, out / f"{h5.stem}_snapshot_120s.png")
+    region, towards_light = lit_corner(h5)
+    # Seen from the light's side, 20 deg round from it, so the lit faces and the shadowed posts behind show.
+    plot_snapshot(h5, 120.0, out / f"{h5.stem}_corner_120s.png", elevation=18.0, azimuth=towards_light + 20.0, region=region)
     plot_pattern(h5, [0.0, 40.0, 120.0, 240.0], out / f"{h5.stem}_pattern.png")
     usds = list(run_dir.glob("*.usd*"))
     if usds:

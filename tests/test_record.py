@@ -14,7 +14,7 @@ import pytest
 from pxr import Gf, Usd, UsdGeom, UsdLux
 
 from lcewarp.geometry import StructureCells, build_hex_mesh
-from lcewarp.record.plots import CIS_RGB, TRANS_RGB, cis_rgb, plot_pattern, plot_result
+from lcewarp.record.plots import CIS_RGB, TRANS_RGB, cis_rgb, plot_pattern, plot_result, plot_snapshot
 from lcewarp.record.usd import UsdStageWriter, write_usd
 from lcewarp.record.xdmf import write_xdmf
 
@@ -370,6 +370,10 @@ def test_plots_of_an_array(tmp_path):
     assert all(_png_ok(p) for p in paths)
     pattern = plot_pattern(h5_path, [0.0, 1.0, 2.5], tmp_path / "pattern.png")
     assert _png_ok(pattern)
+    assert _png_ok(plot_snapshot(h5_path, 2.0, tmp_path / "whole.png"))
+    assert _png_ok(plot_snapshot(h5_path, 2.0, tmp_path / "corner.png", region=(-10.0, 30.0, -10.0, 10.0)))
+    with pytest.raises(ValueError, match="region"):
+        plot_snapshot(h5_path, 2.0, tmp_path / "none.png", region=(500.0, 600.0, 500.0, 600.0))
 
 
 def test_files_of_the_simulators_writer(tmp_path):

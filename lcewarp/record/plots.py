@@ -358,10 +358,13 @@ def plot_pattern(h5_path, times_s, out_path) -> Path:
     return out_path
 
 
-def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, elevation: float = 22.0, azimuth: float = -60.0) -> Path:
+def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, elevation: float = 22.0, azimuth: float = -60.0,
+                  region=None) -> Path:
     """A 3D picture of the deformed surfaces at the frame nearest time_s (s), coloured by cis
     fraction (blue trans, yellow cis), with the light directions drawn as arrows. Quads facing
-    away from the viewer are dropped; beyond max_quads the picture keeps every k-th quad."""
+    away from the viewer are dropped; beyond max_quads the picture keeps every k-th quad.
+    region: (x_min, x_max, y_min, y_max) in um, to show only the quads whose rest centroid lies
+    inside (a corner of a large array)."""
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -375,6 +378,13 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
         trans = f["surface_trans_fraction"][k].astype(np.float64)
         directions = f["lights/direction"][...] if "lights/direction" in f else np.zeros((0, 3))
         name = read_attr_str(f.attrs, "name", h5_path.stem)
+        rest = f["rest_positions"][...][f["surface_nodes"][...]] if region is not None else None
+    if region is not None:
+        centroid = rest[quads].mean(axis=1)
+        x0, x1, y0, y1 = region
+        quads = quads[(centroid[:, 0] >= x0) & (centroid[:, 0] <= x1) & (centroid[:, 1] >= y0) & (centroid[:, 1] <= y1)]
+        if len(quads) == 0:
+            raise ValueError(f"plot_snapshot: region {tuple(region)} um holds no surface of {h5_path.name}")
     p = points[quads]  # (B, 4, 3)
     view = np.array([np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
                      np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)), np.sin(np.radians(elevation))])
@@ -385,13 +395,16 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
     colours = cis_rgb(trans[quads[keep]].mean(axis=1))
     fig = Figure(figsize=(7, 7), dpi=130)
     ax = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False  # the quads sort among themselves; the light arrows are drawn over them
     ax.add_collection3d(Poly3DCollection(p[keep], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    shown = points[np.unique(quads)]
+    lo, hi = shown.min(axis=0), shown.max(axis=0)
     span = (hi - lo).max()
     centre = 0.5 * (lo + hi)
-    for d in directions:  # arrows coming from the light, ending at the scene
-        start = centre - 0.7 * span * d
-        ax.quiver(*start, *(0.4 * span * d), color="violet", arrow_length_ratio=0.2, linewidth=1.5)
+    for d in directions:  # arrows coming from the light, above the structures, inside the axes
+        start = centre - 0.45 * span * d
+        start[2] = max(start[2], hi[2] + 0.05 * span)
+        ax.quiver(*start, *(0.3 * span * d), color="violet", arrow_length_ratio=0.2, linewidth=1.5, zorder=5)
     for axis, c in zip("xyz", centre):
         getattr(ax, f"set_{axis}lim")(c - span / 2, c + span / 2)
     ax.set_box_aspect((1, 1, 1))
