@@ -77,3 +77,20 @@ def test_each_set_of_methods_is_warmed_up_once_before_it_is_timed(tmp_path, monk
         assert k + 1 in timed and calls[k + 1][2] == calls[k][2]
         assert not any(calls[j][2] == calls[k][2] for j in timed if j < k)
         assert calls[k][0] == 2 * (8.0 if calls[k][2] == "float64" else 2.0)  # two steps of that setting's dt
+
+
+def test_every_knob_ladder_loads_as_a_scene():
+    """Each knob's values, coarse to fine, become overrides the scene loader accepts (and that
+    reach the setting they name)."""
+    from lcewarp.scene import load_scene
+    from lcewarp.study import KNOBS, _override, ladders
+
+    scene = load_scene("scenes/default.toml")
+    ladder = ladders(scene)
+    assert set(ladder) == set(KNOBS)
+    assert all(a > b for a, b in zip(ladder["light_cutoff"], ladder["light_cutoff"][1:]))
+    for knob in KNOBS:
+        for value in ladder[knob]:
+            loaded = load_scene("scenes/default.toml", _override(knob, value, scene))
+            if knob == "light_cutoff":
+                assert loaded.simulation.light_cutoff == value
