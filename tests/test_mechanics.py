@@ -590,3 +590,22 @@ def test_cpu_row_kernels_split_between_threads_give_the_same_solve(monkeypatch):
     assert model.node_count >= 3 * 256
     np.testing.assert_array_equal(results[0][0], results[1][0])
     assert results[0][1:] == results[1][1:]
+
+
+@pytest.mark.parametrize("n", [1, 255, 1000])
+def test_block_reductions_match_the_sums(device, rng, n):
+    """The CUDA PCG's sums (a tile reduction and one atomic per block) run on the CPU too: the
+    tiled and the serial kernels give r.z and r.r, for sizes off the block size."""
+    r, z = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    R, Z = (wp.array(a, dtype=wp.vec3d, device=device) for a in (r, z))
+    blocks = (n + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
+    for kernel, dim, block_dim in ((linalg.residual_dots_tiled, blocks * linalg.DOT_BLOCK, linalg.DOT_BLOCK),
+                                   (linalg.residual_dots_serial, n, 256)):
+        rz, rr = wp.zeros(1, dtype=wp.float64, device=device), wp.zeros(1, dtype=wp.float64, device=device)
+        wp.launch(kernel, dim=dim, inputs=[R, Z], outputs=[rz, rr], block_dim=block_dim, device=device)
+        assert rz.numpy()[0] == pytest.approx((r * z).sum(), rel=1e-12, abs=1e-12)
+        assert rr.numpy()[0] == pytest.approx((r * r).sum(), rel=1e-12)
+    out = wp.zeros(1, dtype=wp.float64, device=device)
+    wp.launch(linalg.dot_tiled, dim=blocks * linalg.DOT_BLOCK, inputs=[R, Z], outputs=[out], block_dim=linalg.DOT_BLOCK,
+              device=device)
+    assert out.numpy()[0] == pytest.approx((r * z).sum(), rel=1e-12, abs=1e-12)
