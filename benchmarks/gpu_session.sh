@@ -20,6 +20,12 @@
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
 #   bash benchmarks/gpu_session.sh first OUT PEERS   # the most wanted numbers of issues 3 and 7 in one 10-minute call
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
+# Through the device tool (warp in two parts, ../shared/tools/device/prepare.sh; peers' wheels and
+# scripts copied into .device/peers): call 1 carries .device/part1, .device/boot and .device/peers,
+#   source .device/boot/install.sh; cp -r .device/peers $HOME/peers
+# and within 30 s call 2 carries .device/part2, .device/boot and .device/kcache,
+#   source .device/boot/install.sh && python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . \
+#     >/dev/null 2>&1; export PYTHONUNBUFFERED=1; bash benchmarks/gpu_session.sh first $OUT $HOME/peers
 set -u
 stage=$1; out=$2
 log="$out/$stage.txt"
