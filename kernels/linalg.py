@@ -267,11 +267,6 @@ def dot_serial(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp
 
 
 @wp.kernel(enable_backward=False)
-def zero_vec3(v: wp.array(dtype=wp.vec3d)):
-    v[wp.tid()] = wp.vec3d()
-
-
-@wp.kernel(enable_backward=False)
 def restrict(
     offsets: wp.array(dtype=wp.int32),
     fine_index: wp.array(dtype=wp.int32),
