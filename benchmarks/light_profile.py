@@ -83,7 +83,8 @@ def main():
                                          inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, 1],
                                          outputs=[light.attenuation], device=device))
     row("BVH refit", light.bvh.refit)
-    row("march, 1 light", launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out))
+    march = launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out)
+    row("march, 1 light", march)
     if device == "cpu":
         row("march, 1 light, one thread per core", lambda: light._march(1),
             f"{len(cpu_chunks(n, MIN_RAYS_PER_THREAD))} threads")
@@ -100,10 +101,10 @@ def main():
     # corners (96 B), its 6 face neighbours (24 B) and its attenuation (8 B); a BVH cast is counted
     # apart. The gathered bytes per second against the measured copy bandwidth bound how far a
     # layout change could take the march.
-    wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(1) + [0], outputs=march_out, device=device)
+    march()
     hex_steps = float(light.path_steps.numpy().sum())
     casts_total = float(light.bvh_queries.numpy().sum())
-    march_s = timed(launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out), device, repeats=a.repeats)
+    march_s = timed(march, device, repeats=a.repeats)
     bare_s = timed(launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device,
                    repeats=a.repeats)
     cast_s = casts_total / n * bare_s
