@@ -52,7 +52,9 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     step_s = timed(step, device, repeats=10)
     error = np.abs(state.intensity.numpy() - reference).max() / sum(l.intensity for l in lights)
     refit_s = timed(light.bvh.refit, device, repeats=20)
-    steps = light.path_steps.numpy() if transport == "march" else np.array([light.recursion_sweeps])
+    marched = transport != "recursion"
+    steps = light.path_steps.numpy() + light.bvh_queries.numpy() if marched else np.array([light.recursion_sweeps])
+    casts = light.bvh_queries.numpy().mean() if marched else float("nan")
     rays = model.node_count * len(lights)
     return {
         "posts": posts,
@@ -64,7 +66,8 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
         "light ms/step (2 src)": f"{1e3 * step_s:.2f}",
         "node rays/s": f"{rays / step_s:.3g}",
         "refit ms": f"{1e3 * refit_s:.3f}",
-        "hexes per ray (mean/max) | sweeps": f"{steps.mean():.1f}/{steps.max()}" if transport == "march" else f"{steps[0]} sweeps",
+        "hexes + casts per ray (mean/max) | sweeps": f"{steps.mean():.1f}/{steps.max()}" if marched else f"{steps[0]} sweeps",
+        "casts per ray": f"{casts:.2f}",
     }
 
 
@@ -72,7 +75,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, nargs="+", default=[1])
-    p.add_argument("--transports", default="march,recursion")
+    p.add_argument("--transports", default="march,surface_march,recursion")
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, -0.1],
                    help="lamp propagation direction (default: along +x, 5.7 deg down; 1 0 0 is horizontal, in the node layers)")
     p.add_argument("--fresh", action="store_true", help="trans fraction 1 everywhere (the first step) instead of random 0.3-1")

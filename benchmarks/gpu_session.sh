@@ -121,7 +121,7 @@ light400)
   ;;
 first)
   light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
-  T=100 run python3 benchmarks/bench_light.py $light --light-cutoffs 1e-11,1e-5
+  T=120 run python3 benchmarks/bench_light.py $light --transports march,surface_march --light-cutoffs 1e-11,1e-5
   T=60 run python3 benchmarks/bench_light.py $light --bvh lbvh
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
   if ls "$3"/*.whl >/dev/null 2>&1; then

@@ -70,7 +70,7 @@ def main():
         return lambda: wp.launch(kernel, dim=n, inputs=inputs, outputs=outputs, device=device, block_dim=block_dim)
 
     m = model
-    march_out = [light.optical_depth[1], light.path_steps, light.bvh_queries]
+    march_out = light.march_outputs(1)
     hit_t = wp.zeros(n, dtype=wp.float32, device=device)
     rows = []
 
@@ -133,7 +133,7 @@ def main():
                              "depths differ (nodes)": f"{type(exc).__name__}: {exc}"[:60]})
                 continue
             other.update(state, 0.0)
-            out = [other.optical_depth[1], other.path_steps, other.bvh_queries]
+            out = other.march_outputs(1)
             wp.launch(optics.march_optical_depth, dim=n, inputs=other.march_inputs(1) + [0], outputs=out, device=device)
             differ = int((np.abs(other.optical_depth[1].numpy() - reference) > 1e-4).sum())
             rows.append({

@@ -33,6 +33,14 @@ MAX_MARCH_STEPS = wp.constant(4096)
 # took 10.2 s against 4.0 s at rest; with them, no ray does (the longest takes 818 steps), 4.4 s.
 MAX_STALLS = wp.constant(8)
 STALL_SKIP = wp.constant(64.0)
+# march_optical_depth's stages (see its docstring).
+EXACT_RAYS = wp.constant(0)
+SURFACE_RAYS = wp.constant(1)
+INTERIOR_RAYS = wp.constant(2)
+# A ray that leaves through a face at a corner whose ray was not marched by the surface stage goes on
+# exactly: the other corners' weight must exceed this (an axis-aligned ray through such a corner
+# gives them only round-off weights, and stays exact).
+SURFACE_MIN_WEIGHT = wp.constant(1.0e-3)
 
 
 @wp.kernel(enable_backward=False)
@@ -260,6 +268,60 @@ def isolated_structures(
     isolated[s] = free
 
 
+@wp.func
+def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x: wp.vec3) -> wp.vec4:
+    """Interpolation weights of point x (on the face) over the face's 4 corners: barycentric on
+    the face triangle (0, 1, 2) or (0, 2, 3) that holds it (the triangulation the march uses)."""
+    n = wp.cross(p1 - p0, p2 - p0) + wp.cross(p2 - p0, p3 - p0)
+    nn = wp.dot(n, n)
+    if nn <= 0.0:
+        return wp.vec4(0.25, 0.25, 0.25, 0.25)
+    # Barycentrics from signed sub-areas projected on the face normal.
+    a = wp.dot(wp.cross(p1 - x, p2 - x), n)
+    b = wp.dot(wp.cross(p2 - x, p0 - x), n)
+    c = wp.dot(wp.cross(p0 - x, p1 - x), n)
+    if wp.min(a, wp.min(b, c)) >= -1.0e-6 * nn:
+        total = a + b + c
+        return wp.vec4(a / total, b / total, c / total, 0.0)
+    a = wp.dot(wp.cross(p2 - x, p3 - x), n)
+    b = wp.dot(wp.cross(p3 - x, p0 - x), n)
+    c = wp.dot(wp.cross(p0 - x, p2 - x), n)
+    total = a + b + c
+    return wp.vec4(a / total, 0.0, b / total, c / total)
+
+
+@wp.func
+def surface_transmission(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    optical_depth: wp.array(dtype=wp.float64),
+    outside_ready: wp.array(dtype=wp.int32),
+    e: int,
+    f: int,
+    x: wp.vec3,
+) -> wp.float64:
+    """Transmission exp(-tau) of the light arriving at x on boundary face f of hex e, interpolated
+    from those of the face's corners whose rays the surface stage marched (they start in air
+    there), or -1 if they carry less than SURFACE_MIN_WEIGHT of the interpolation weight at x.
+
+    Transmission rather than depth is interpolated: across a shadow edge a face then takes the
+    mean of its lit and shadowed corners' light. A corner is left out where its ray does not start
+    in air: at a concave corner of a voxel staircase the ray runs along the next step's face, which
+    counts as inside it, so the corner's light is that of the step and not of the air beside it
+    that a ray leaving the face sees; the other corners' light is taken instead."""
+    transmission = ZERO
+    weight = float(0.0)
+    c = wp.vec4i(hexes[e, FACE_NODES[f, 0]], hexes[e, FACE_NODES[f, 1]], hexes[e, FACE_NODES[f, 2]], hexes[e, FACE_NODES[f, 3]])
+    a = face_crossing_weights(points[c[0]], points[c[1]], points[c[2]], points[c[3]], x)
+    for k in range(4):
+        if outside_ready[c[k]] != 0:
+            transmission += wp.float64(a[k]) * wp.exp(-optical_depth[c[k]])
+            weight += a[k]
+    if weight < SURFACE_MIN_WEIGHT:
+        return wp.float64(-1.0)
+    return wp.max(transmission / wp.float64(weight), ZERO)
+
+
 @wp.kernel(enable_backward=False)
 def march_optical_depth(
     points: wp.array(dtype=wp.vec3),
@@ -283,10 +345,13 @@ def march_optical_depth(
     ray: RaySpace,
     max_optical_depth: wp.float64,
     offset: float,
+    stage: int,
+    nodes: wp.array(dtype=wp.int32),
     first_node: int,
     optical_depth: wp.array(dtype=wp.float64),
     path_steps: wp.array(dtype=wp.int32),
     bvh_queries: wp.array(dtype=wp.int32),
+    outside_ready: wp.array(dtype=wp.int32),
 ):
     """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
 
@@ -304,17 +369,36 @@ def march_optical_depth(
     grown by offset: its own faces, all it could meet there, would only be passed through, one BVH
     query each (a bent voxel post's staircase surface made some rays take hundreds). The query
     then starts within 2 offsets of the bounds, where no other structure's face can be.
+
+    stage: EXACT_RAYS marches every ray to the end. The surface march runs two launches:
+    SURFACE_RAYS over the boundary nodes marches to the end only the rays that start in air (the
+    nodes of the faces towards the light) and marks them in outside_ready; INTERIOR_RAYS then
+    marches every other ray through its own material only: where it leaves into air through a
+    face whose four corners are marked, it takes the transmission interpolated from them (the
+    light arriving at the structure's surface there) instead of following the ray upstream. A ray
+    leaving through any other face goes on exactly. nodes: the nodes to march, thread k taking
+    nodes[first_node + k] (empty: node first_node + k).
     """
     i = first_node + wp.tid()
+    if nodes.shape[0] > 0:
+        i = nodes[i]
+    if stage == INTERIOR_RAYS and outside_ready[i] != 0:
+        return
     w = toward_light
     p = points[i]
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
+    if stage == SURFACE_RAYS:
+        if element >= 0:
+            outside_ready[i] = 0
+            return
+        outside_ready[i] = 1
     depth = wp.float64(0.0)
     steps = int(0)
     queries = int(0)
     stalls = int(0)
     skip = STALL_SKIP * offset
     previous = int(-1)
+    exit_face = int(-1)
     left_own_box = int(0)
     while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
         # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
@@ -337,8 +421,16 @@ def march_optical_depth(
                 steps += 1
                 stalls = wp.where(t < offset, stalls + 1, 0)
                 previous = element
-                element = face_neighbors[element, int(hit[1])]
-        if element >= 0 or use_bvh == 0 or depth >= max_optical_depth or steps + queries >= MAX_MARCH_STEPS:
+                exit_face = int(hit[1])
+                element = face_neighbors[element, exit_face]
+        if element >= 0 or depth >= max_optical_depth or steps + queries >= MAX_MARCH_STEPS:
+            break
+        if stage == INTERIOR_RAYS and previous >= 0:
+            surface = surface_transmission(points, hexes, optical_depth, outside_ready, previous, exit_face, p)
+            if surface >= ZERO:
+                depth += wp.where(surface > ZERO, -wp.log(surface), max_optical_depth)
+                break
+        if use_bvh == 0:
             break
         # In air: where does the ray strike material again?
         if stalls >= MAX_STALLS:
@@ -364,28 +456,6 @@ def march_optical_depth(
     optical_depth[i] = depth
     path_steps[i] = steps
     bvh_queries[i] = queries
-
-
-@wp.func
-def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x: wp.vec3) -> wp.vec4:
-    """Interpolation weights of point x (on the face) over the face's 4 corners: barycentric on
-    the face triangle (0, 1, 2) or (0, 2, 3) that holds it (the triangulation the march uses)."""
-    n = wp.cross(p1 - p0, p2 - p0) + wp.cross(p2 - p0, p3 - p0)
-    nn = wp.dot(n, n)
-    if nn <= 0.0:
-        return wp.vec4(0.25, 0.25, 0.25, 0.25)
-    # Barycentrics from signed sub-areas projected on the face normal.
-    a = wp.dot(wp.cross(p1 - x, p2 - x), n)
-    b = wp.dot(wp.cross(p2 - x, p0 - x), n)
-    c = wp.dot(wp.cross(p0 - x, p1 - x), n)
-    if wp.min(a, wp.min(b, c)) >= -1.0e-6 * nn:
-        total = a + b + c
-        return wp.vec4(a / total, b / total, c / total, 0.0)
-    a = wp.dot(wp.cross(p2 - x, p3 - x), n)
-    b = wp.dot(wp.cross(p3 - x, p0 - x), n)
-    c = wp.dot(wp.cross(p0 - x, p2 - x), n)
-    total = a + b + c
-    return wp.vec4(a / total, 0.0, b / total, c / total)
 
 
 @wp.kernel(enable_backward=False)

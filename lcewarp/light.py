@@ -90,6 +90,8 @@ def ray_space(toward_light) -> optics.RaySpace:
 
 # A march costs ~3 us per ray on the CPU: a thread is worth its dispatch from 8,192 rays on.
 MIN_RAYS_PER_THREAD = 8192
+# LightTransport's transports (its docstring says what each does and costs).
+TRANSPORTS = ("march", "surface_march", "recursion")
 # Nodes per thread of the structure bounds (a few atomics per thread, none contended).
 BOUNDS_CHUNK = 256
 
@@ -105,8 +107,14 @@ class LightTransport:
     photobleaching: attenuation from the current trans fraction (True) or frozen at the fresh
     value 1/l_B (False). max_optical_depth: rays stop beyond this depth: exp(-25) ~ 1e-11 of the
     incident light, which would change n_t by < 1e-7 over 10^4 s at 1000 mW/cm^2.
-    transport: "march" (each node's ray marched hex by hex to the light: exact path lengths) or
-    "recursion" (SPEC's upstream recursion: each node takes the light interpolated on the exit
+    transport: "march" (each node's ray marched hex by hex to the light: exact path lengths),
+    "surface_march" (the rays of the boundary nodes that start in air, on the faces towards the
+    light, marched to the light; every other ray marched through its own structure only, taking
+    where it leaves the light arriving at the surface there, interpolated on the face from those
+    nodes: exact where rays leave through nodes, as for light along the voxel lattice on an
+    undeformed mesh; elsewhere it blurs the light arriving at a surface over one face. 100 posts
+    on the CPU: 3.8x faster, BVH casts per ray 3.65 -> 0.65, hexes per ray 27.5 -> 7.2, intensity
+    within 1 % of I0, RMS 0.17 %) or "recursion" (SPEC's upstream recursion: each node takes the light interpolated on the exit
     face of its first hex, damped by exp(-lambda_e l); a sparse linear system in the nodal
     transmissions, solved by Jacobi sweeps on the device until the largest change is below
     recursion_tol; the interpolation blurs shadow edges over a voxel per hex crossed).
@@ -128,8 +136,8 @@ class LightTransport:
         recursion_tol: float = 1e-12,
         bvh_constructor: str = "sah",
     ):
-        if transport not in ("march", "recursion"):
-            raise ValueError(f"light transport must be 'march' or 'recursion', got {transport!r}")
+        if transport not in TRANSPORTS:
+            raise ValueError(f"light transport must be one of {', '.join(map(repr, TRANSPORTS))}, got {transport!r}")
         self.transport = transport
         self.recursion_tol = recursion_tol
         if shadowing is not None:
@@ -147,6 +155,13 @@ class LightTransport:
             # The last march's hexes and BVH casts per ray (its cost; see benchmarks/light_profile.py).
             self.path_steps = wp.zeros(n, dtype=wp.int32)
             self.bvh_queries = wp.zeros(n, dtype=wp.int32)
+            # The surface march's first stage: its nodes (all boundary nodes; those whose ray starts
+            # in air are marched) and which nodes' light it gave (1), read by the second stage.
+            surface = transport == "surface_march"
+            self.boundary_nodes = wp.array(np.unique(model.mesh.boundary_quads).astype(np.int32) if surface else
+                                           np.zeros(0, dtype=np.int32), dtype=wp.int32)
+            self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
+            self._all_nodes = wp.zeros(0, dtype=wp.int32)
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
@@ -220,15 +235,22 @@ class LightTransport:
             self._fresh[k] = True
 
     def _march(self, k: int) -> None:
-        """Light k's optical depths by the march: one launch on CUDA; on the CPU one launch per core
-        from threads once there are MIN_RAYS_PER_THREAD rays per core (the rays are independent)."""
+        """Light k's optical depths by the march: one launch per stage on CUDA; on the CPU one launch
+        per core from threads once there are MIN_RAYS_PER_THREAD rays per core (the rays of a stage
+        are independent)."""
         m = self.model
-        launch_rows(optics.march_optical_depth, m.node_count, self.march_inputs(k),
-                    [self.optical_depth[k], self.path_steps, self.bvh_queries], m.device, min_rows=MIN_RAYS_PER_THREAD)
+        if self.transport == "march":
+            stages = [(optics.EXACT_RAYS, m.node_count)]
+        else:
+            stages = [(optics.SURFACE_RAYS, self.boundary_nodes.shape[0]), (optics.INTERIOR_RAYS, m.node_count)]
+        for stage, rows in stages:
+            launch_rows(optics.march_optical_depth, rows, self.march_inputs(k, stage=stage), self.march_outputs(k),
+                        m.device, min_rows=MIN_RAYS_PER_THREAD)
 
-    def march_inputs(self, k: int, use_bvh: bool | None = None) -> list:
+    def march_inputs(self, k: int, use_bvh: bool | None = None, stage: int = optics.EXACT_RAYS) -> list:
         """The inputs of kernels/optics.py march_optical_depth for light k but its last, the first
-        node (use_bvh=False: rays end where they leave their structure, for profiling)."""
+        row (use_bvh=False: rays end where they leave their structure, for profiling); the stage's
+        nodes are the boundary nodes for SURFACE_RAYS, else all."""
         m = self.model
         use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
@@ -237,7 +259,12 @@ class LightTransport:
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
             self.structure_lower, self.structure_upper, self.structure_isolated,
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
+            int(stage), self.boundary_nodes if stage == optics.SURFACE_RAYS else self._all_nodes,
         ]
+
+    def march_outputs(self, k: int) -> list:
+        """The outputs of march_optical_depth for light k."""
+        return [self.optical_depth[k], self.path_steps, self.bvh_queries, self.outside_ready]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
         """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last

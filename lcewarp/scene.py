@@ -59,8 +59,11 @@ class SimulationSection(_Section):
     # Storage of the stiffness blocks: float32 halves the traffic of every matrix product; forces,
     # energies and the convergence test stay float64 (lcewarp/mechanics.py SolverOptions).
     stiffness_precision: Literal["float64", "float32"] = "float64"
-    # Light transport: ray march hex by hex (exact path lengths) or SPEC's upstream recursion (lcewarp/light.py).
-    light_transport: Literal["march", "recursion"] = "march"
+    # Light transport (lcewarp/light.py): every node's ray marched hex by hex to the light (exact path
+    # lengths); the surface march (rays marched to the light from the lit surface nodes only; the
+    # others march through their own structure and take the light arriving at its surface,
+    # interpolated on the face: 3.8x faster at 100 posts on the CPU); or SPEC's upstream recursion.
+    light_transport: Literal["march", "surface_march", "recursion"] = "march"
     # A ray stops once the light it would carry is below this fraction of the incident intensity
     # (optical depth ln(1/light_cutoff)): a node deeper in shadow gets less than light_cutoff * I0.
     # 1e-11 (depth 25) changes no result; 1e-6 (depth 14) saves ~10% of the march, 1e-5 ~20%.

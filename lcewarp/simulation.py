@@ -143,7 +143,7 @@ class Simulation:
     temperature_dependence: tau(T) by Arrhenius (material.tau = "arrhenius"); thermal_actuation:
     bulk order loss S(T)/S(T0) as the temperature changes; skip_steady: see module docstring;
     coupling: 'split' | 'predictor-corrector'; tau_reference: tau at 60 C (s); light_transport:
-    'march' | 'recursion'; light_cutoff: rays stop where their light falls below this fraction of
+    'march' | 'surface_march' | 'recursion'; light_cutoff: rays stop where their light falls below this fraction of
     the incident (LightTransport's max_optical_depth = ln(1/light_cutoff)).
     """
 

@@ -9,7 +9,8 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``preconditioner``: multigrid and block Jacobi (the same answer to rtol: this knob shows cost only);
 - ``precision``: stiffness blocks stored in float32 or float64 (forces and the convergence test
   stay float64, so the answer is the same to rtol: this knob shows cost only);
-- ``light_transport``: SPEC's upstream recursion and the hex-by-hex ray march (exact path lengths);
+- ``light_transport``: SPEC's upstream recursion, the surface march (interior nodes interpolate the
+  light arriving at their structure's surface) and the hex-by-hex ray march (exact path lengths);
 - ``light_cutoff``: the fraction of the incident light below which a ray stops, 1e-3 ... 1e-11;
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.
 
@@ -65,7 +66,7 @@ def ladders(scene: Scene) -> dict[str, list]:
         "coupling": ["split", "predictor-corrector"],
         "preconditioner": ["jacobi", "multigrid"],
         "precision": ["float32", "float64"],
-        "light_transport": ["recursion", "march"],
+        "light_transport": ["recursion", "surface_march", "march"],
         "light_cutoff": [1e-3, 1e-5, 1e-8, 1e-11],
         "model": ["analytic", "discrete", "fem"],
     }

@@ -210,7 +210,7 @@ def test_skipping_its_own_bounds_changes_only_the_cost_of_a_ray(device, inner):
         if not skip:
             light.structure_isolated.zero_()
         depth, steps, casts = (wp.zeros(n, dtype=t, device=device) for t in (wp.float64, wp.int32, wp.int32))
-        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts],
+        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts, light.outside_ready],
                   device=device)
         runs[skip] = depth.numpy(), casts.numpy()
     X = model.mesh.rest_positions
@@ -392,7 +392,7 @@ def test_extrapolated_start_changes_only_the_cost_of_a_step(device, coupling):
 
 
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
-@pytest.mark.parametrize("transport", ["march", "recursion"])
+@pytest.mark.parametrize("transport", ["march", "surface_march", "recursion"])
 def test_light_cpu_and_cuda_agree(rng, transport):
     trans = rng.uniform(0.1, 1.0, 11 * 11 * 11)
     out = []
@@ -457,6 +457,70 @@ def test_upstream_recursion_shadows_like_the_march(device):
     assert lit[1] < 0.01 * lit[0]
     assert np.abs(d - depth_for(model, (1.0, 0.0, 0.0))).max() < 1e-5
 
+
+
+# ---- The surface march (interior rays take the light arriving at their structure's surface) ----
+
+def _lights_of(model, direction, state, transport, **options):
+    light = LightTransport(model, [DirectionalLight(direction, 1.0)], transport=transport, **options)
+    light.optical_depths(state, [0])
+    return light
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (1.0, 0.0, -1.0)])
+def test_surface_march_is_exact_where_rays_leave_through_nodes(device, rng, direction):
+    """Light along the voxel lattice on an undeformed mesh leaves every hex through nodes (weights
+    0 or 1), so interpolating the light arriving at a surface is exact: the surface march must give
+    the march's depths, in posts that shadow each other, through the staircase of a circular post
+    (whose concave corners' rays run along the next step: those corners are left out) and in a U
+    that shadows itself, with far fewer BVH casts."""
+    structures = [post_structure("square", 12.0, 15.0, 3.0, center=(0.0, 0.0), name="a"),
+                  post_structure("circle", 15.0, 15.0, 1.5, center=(30.0, 0.0), name="b"),
+                  post_structure("square", 12.0, 15.0, 3.0, center=(60.0, 3.0), name="c")]
+    cells = np.zeros((10, 2, 5), dtype=bool)
+    cells[:3], cells[7:], cells[:, :, 0] = True, True, True
+    structures.append(StructureCells(cells, np.array([-15.0, 30.0, 0.0]), 3.0, np.array([0, 0, 1.0])))
+    model = Model(build_hex_mesh(structures), device=device)
+    state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
+    march = _lights_of(model, direction, state, "march")
+    surface = _lights_of(model, direction, state, "surface_march")
+    exact = np.exp(-march.optical_depth[0].numpy())
+    if direction[2] == 0.0:
+        assert exact.min() < 0.01  # the posts and the U's front pillar shade what is behind them
+    assert np.abs(np.exp(-surface.optical_depth[0].numpy()) - exact).max() < 1e-6
+    assert surface.bvh_queries.numpy().sum() < 0.5 * march.bvh_queries.numpy().sum()
+
+
+def test_surface_march_marches_only_the_lit_surface_to_the_light(device):
+    """Three square posts in a row lit along it: the first stage marches exactly the nodes of the
+    faces towards the light (their rays start in air), and no other ray casts into the BVH."""
+    model = post(device, size=12.0, height=15.0, centers=((0.0, 0.0), (30.0, 0.0), (60.0, 0.0)))
+    X, s = model.mesh.rest_positions, model.mesh.structure_of_node
+    light = _lights_of(model, (-1.0, 0.0, 0.0), State(model), "surface_march")
+    ready = light.outside_ready.numpy() == 1
+    lit_face = np.isclose(X[:, 0], np.array([6.0, 36.0, 66.0])[s])
+    assert np.array_equal(ready, lit_face)
+    casts = light.bvh_queries.numpy()
+    assert casts[~ready].max() == 0 and casts[ready].min() >= 1
+    assert np.exp(-light.optical_depth[0].numpy())[s == 0].min() < 0.01  # post 0 is in post 1's shadow
+
+
+def test_surface_march_converges_to_the_march_under_refinement():
+    """Oblique light through a post onto the one behind it: the light arriving at the back post,
+    interpolated on its faces, blurs the front post's shadow edge over one face. The blurred band
+    narrows with the voxel, so the mean error against the exact march is first order (measured
+    0.0040, 0.0019, 0.0009 I0 at 3, 1.5, 0.75 um), while the largest, at the edge itself, is not."""
+    direction = (1.0, 0.2731, -0.3127)
+    mean, worst = {}, {}
+    for voxel in (3.0, 1.5, 0.75):
+        model = post("cpu", size=12.0, height=24.0, voxel=voxel, centers=((0.0, 0.0), (21.0, 6.0)))
+        state = State(model)
+        exact = np.exp(-_lights_of(model, direction, state, "march", photobleaching=False).optical_depth[0].numpy())
+        surface = np.exp(-_lights_of(model, direction, state, "surface_march", photobleaching=False).optical_depth[0].numpy())
+        mean[voxel] = float(np.abs(surface - exact).mean())
+        worst[voxel] = float(np.abs(surface - exact).max())
+    assert mean[0.75] < 0.6 * mean[1.5] < 0.6 * 0.6 * mean[3.0]
+    assert mean[3.0] > 1e-3 and max(worst.values()) < 0.2  # an approximation here, and a mild one
 
 @wp.kernel(enable_backward=False)
 def _exit_of(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), face_neighbors: wp.array2d(dtype=wp.int32),
@@ -560,7 +624,7 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
     threaded = light.optical_depth[0].numpy().copy()
     single = wp.zeros(model.node_count, dtype=wp.float64, device="cpu")
     wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0) + [0],
-              outputs=[single, light.path_steps, light.bvh_queries], device="cpu")
+              outputs=[single, light.path_steps, light.bvh_queries, light.outside_ready], device="cpu")
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
 
