@@ -120,9 +120,8 @@ light400)
   T=150 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
   ;;
 first)
-  light="--device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
   T=120 run python3 benchmarks/bench_light.py $light --transports march,surface_march --light-cutoffs 1e-11,1e-5
-  T=60 run python3 benchmarks/bench_light.py $light --bvh lbvh
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
   if ls "$3"/*.whl >/dev/null 2>&1; then
     python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
@@ -131,6 +130,7 @@ first)
   T=90 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
+  T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=30 run python3 benchmarks/bvh_check.py --device cuda
   ;;
 peersnow)

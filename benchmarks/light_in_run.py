@@ -33,13 +33,15 @@ def main():
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--steps", type=int, default=3)
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
+    p.add_argument("--transport", default="march", help="simulation.light_transport (march, surface_march, recursion)")
     a = p.parse_args()
     device = setup(a.device)
-    print(device_line(device))
+    print(device_line(device), f"light transport {a.transport}")
     opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=1.0, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
                                  size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64")
     scene = array_scene(a.posts, opts)
     scene["lights"][0]["direction"] = list(a.direction)
+    scene["simulation"]["light_transport"] = a.transport
     s = build(load_scene(scene), device)
     sim, light = s.simulation, s.simulation.light
     state = State(s.model)

@@ -505,6 +505,24 @@ def test_surface_march_marches_only_the_lit_surface_to_the_light(device):
     assert np.exp(-light.optical_depth[0].numpy())[s == 0].min() < 0.01  # post 0 is in post 1's shadow
 
 
+def test_surface_march_stays_close_to_the_march_on_bent_bleached_posts(device, rng):
+    """Three bent, bleached 12 um posts shading each other under oblique light: the interpolated
+    light arriving at each surface stays within 0.02 I0 of the exact march on average and 0.3 I0
+    at the shadow edges (measured 0.011 / 0.23); light along x, where each bent layer of nodes has
+    only moved rigidly, still leaves through nodes and is exact."""
+    model = post(device, size=12.0, height=30.0, centers=((0.0, 0.0), (20.0, 4.0), (40.0, -3.0)))
+    X = model.mesh.rest_positions
+    z = X[:, 2]
+    bent = np.stack([X[:, 0] + 0.004 * z**2, X[:, 1] + 0.001 * z**2, X[:, 2] - 0.0001 * z**3 / 3], axis=1)
+    state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
+    state.positions.assign(bent)
+    for direction, mean_tol, max_tol in (((1.0, 0.2, -0.3), 0.02, 0.3), ((1.0, 0.0, 0.0), 1e-9, 1e-9)):
+        exact = np.exp(-_lights_of(model, direction, state, "march").optical_depth[0].numpy())
+        surface = np.exp(-_lights_of(model, direction, state, "surface_march").optical_depth[0].numpy())
+        error = np.abs(surface - exact)
+        assert exact.min() < 0.03 and error.mean() < mean_tol and error.max() < max_tol
+
+
 def test_surface_march_converges_to_the_march_under_refinement():
     """Oblique light through a post onto the one behind it: the light arriving at the back post,
     interpolated on its faces, blurs the front post's shadow edge over one face. The blurred band
