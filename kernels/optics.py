@@ -205,6 +205,23 @@ def first_element(
     return -1
 
 
+@wp.kernel(enable_backward=False)
+def ray_starts_in_air(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    node_element_offsets: wp.array(dtype=wp.int32),
+    node_elements: wp.array(dtype=wp.int32),
+    node_element_corner: wp.array(dtype=wp.int32),
+    nodes: wp.array(dtype=wp.int32),
+    toward_light: wp.vec3,
+    in_air: wp.array(dtype=wp.int32),
+):
+    """in_air[k] = 1 if the ray from node nodes[k] along toward_light starts in air."""
+    k = wp.tid()
+    e = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, nodes[k], toward_light)
+    in_air[k] = wp.where(e < 0, 1, 0)
+
+
 @wp.func
 def box_exit(p: wp.vec3, w: wp.vec3, lower: wp.vec3, upper: wp.vec3) -> float:
     """Distance (um) along the unit w from p, inside the box [lower, upper], to where it leaves the box."""

@@ -155,13 +155,6 @@ class LightTransport:
             # The last march's hexes and BVH casts per ray (its cost; see benchmarks/light_profile.py).
             self.path_steps = wp.zeros(n, dtype=wp.int32)
             self.bvh_queries = wp.zeros(n, dtype=wp.int32)
-            # The surface march's first stage: its nodes (all boundary nodes; those whose ray starts
-            # in air are marched) and which nodes' light it gave (1), read by the second stage.
-            surface = transport == "surface_march"
-            self.boundary_nodes = wp.array(np.unique(model.mesh.boundary_quads).astype(np.int32) if surface else
-                                           np.zeros(0, dtype=np.int32), dtype=wp.int32)
-            self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
-            self._all_nodes = wp.zeros(0, dtype=wp.int32)
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
@@ -184,11 +177,37 @@ class LightTransport:
             self.structure_lower = wp.zeros(structures, dtype=wp.vec3)
             self.structure_upper = wp.zeros(structures, dtype=wp.vec3)
             self.structure_isolated = wp.zeros(structures, dtype=wp.int32)
+            # The surface march's first stage: which nodes' light it gave (1), read by the second.
+            surface = transport == "surface_march"
+            self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
+            self._all_nodes = wp.zeros(0, dtype=wp.int32)
+        # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
+        # starts in air are marched).
+        boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
+        self.surface_nodes = ([self._surface_nodes(boundary, light, lit_first=wp.get_device(model.device).is_cuda)
+                               for light in self.lights] if surface else [])
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
         self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "bounds": 0, "recursion": 0}
+
+    def _surface_nodes(self, boundary: np.ndarray, light, lit_first: bool) -> wp.array:
+        """The surface march's first-stage nodes for a light: the boundary nodes, with lit_first
+        those whose ray starts in air at rest first (the nodes it marches; deformation changes
+        only a few). On a GPU this keeps the long rays together in warps instead of one in
+        every few threads; the CPU keeps index order, which splits the work evenly between
+        its threads."""
+        m = self.model
+        nodes = wp.array(boundary, dtype=wp.int32, device=m.device)
+        if not lit_first:
+            return nodes
+        in_air = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
+        wp.launch(optics.ray_starts_in_air, dim=len(boundary),
+                  inputs=[self.points, m.hexes, m.node_element_offsets, m.node_elements, m.node_element_corner, nodes,
+                          wp.vec3(*light.toward_light)], outputs=[in_air], device=m.device)
+        order = np.argsort(-in_air.numpy(), kind="stable")
+        return wp.array(boundary[order], dtype=wp.int32, device=m.device)
 
     def invalidate(self) -> None:
         """The shape or the chemistry changed: optical depths must be recomputed when next needed."""
@@ -242,7 +261,7 @@ class LightTransport:
         if self.transport == "march":
             stages = [(optics.EXACT_RAYS, m.node_count)]
         else:
-            stages = [(optics.SURFACE_RAYS, self.boundary_nodes.shape[0]), (optics.INTERIOR_RAYS, m.node_count)]
+            stages = [(optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]), (optics.INTERIOR_RAYS, m.node_count)]
         for stage, rows in stages:
             launch_rows(optics.march_optical_depth, rows, self.march_inputs(k, stage=stage), self.march_outputs(k),
                         m.device, min_rows=MIN_RAYS_PER_THREAD)
@@ -259,7 +278,7 @@ class LightTransport:
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
             self.structure_lower, self.structure_upper, self.structure_isolated,
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
-            int(stage), self.boundary_nodes if stage == optics.SURFACE_RAYS else self._all_nodes,
+            int(stage), self.surface_nodes[k] if stage == optics.SURFACE_RAYS else self._all_nodes,
         ]
 
     def march_outputs(self, k: int) -> list:

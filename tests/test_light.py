@@ -655,3 +655,21 @@ def test_cpu_thread_count_follows_the_environment(monkeypatch):
     assert len(cpu_chunks(10**6, 1000)) == 3
     monkeypatch.setenv(CPU_THREADS_ENV, "1")
     assert cpu_chunks(10**6, 1000) == [(0, 10**6)]
+
+
+def test_surface_march_lit_first_order_is_a_permutation_that_changes_nothing(device):
+    """The GPU's first-stage order (nodes whose ray starts in air at rest first) holds the same
+    boundary nodes, the lit ones first, and gives the same depths as index order."""
+    model = post(device, size=12.0, height=15.0, centers=((0.0, 0.0), (30.0, 0.0)))
+    state = State(model, trans_fraction=np.linspace(0.3, 1.0, model.node_count))
+    light = _lights_of(model, (1.0, 0.2, -0.3), state, "surface_march")
+    depth = light.optical_depth[0].numpy().copy()
+    boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
+    ordered = light._surface_nodes(boundary, light.lights[0], lit_first=True).numpy()
+    assert sorted(ordered.tolist()) == boundary.tolist()
+    lit = light.outside_ready.numpy()[ordered] == 1  # at rest, as here
+    assert lit.any() and not lit[np.argmin(lit):].any()  # the lit nodes form the first block
+    light.surface_nodes[0] = wp.array(ordered, dtype=wp.int32, device=device)
+    light.invalidate()
+    light.optical_depths(state, [0])
+    np.testing.assert_array_equal(light.optical_depth[0].numpy(), depth)
