@@ -178,7 +178,10 @@ class LightTransport:
             self.structure_upper = wp.zeros(structures, dtype=wp.vec3)
             self.structure_isolated = wp.zeros(structures, dtype=wp.int32)
             # The surface march's first stage: which nodes' light it gave (1), read by the second.
-            surface = transport == "surface_march"
+            # Without a BVH no ray goes beyond its structure's surface: the surface march is then
+            # the march, run as one stage.
+            surface = transport == "surface_march" and self.bvh is not None
+            self.surface_stages = surface
             self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
             self._all_nodes = wp.zeros(0, dtype=wp.int32)
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
@@ -258,7 +261,7 @@ class LightTransport:
         per core from threads once there are MIN_RAYS_PER_THREAD rays per core (the rays of a stage
         are independent)."""
         m = self.model
-        if self.transport == "march":
+        if not self.surface_stages:
             stages = [(optics.EXACT_RAYS, m.node_count)]
         else:
             stages = [(optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]), (optics.INTERIOR_RAYS, m.node_count)]

@@ -673,3 +673,14 @@ def test_surface_march_lit_first_order_is_a_permutation_that_changes_nothing(dev
     light.invalidate()
     light.optical_depths(state, [0])
     np.testing.assert_array_equal(light.optical_depth[0].numpy(), depth)
+
+
+def test_surface_march_without_a_bvh_is_the_march_in_one_stage(device, rng):
+    """Without shadowing no ray goes beyond its own surface, so there is nothing to interpolate:
+    the surface march runs as the march (one stage, no first-stage nodes) with the same depths."""
+    model = post(device, size=12.0, height=15.0, centers=((0.0, 0.0), (30.0, 0.0)))
+    state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
+    surface = _lights_of(model, (1.0, 0.2, -0.3), state, "surface_march", shadowing=False)
+    exact = _lights_of(model, (1.0, 0.2, -0.3), state, "march", shadowing=False)
+    assert surface.bvh is None and not surface.surface_stages and surface.surface_nodes == []
+    np.testing.assert_array_equal(surface.optical_depth[0].numpy(), exact.optical_depth[0].numpy())
