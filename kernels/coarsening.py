@@ -9,7 +9,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, shape_grad_ref, shape_value
+from .common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, overload_block_types, shape_grad_ref, shape_value
 from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
@@ -99,3 +99,6 @@ def coarse_cell_stiffness(
         for c2 in range(3):
             blk[c1, c2] = blk[c1, c2] * freeA[c1] * freeB[c2]
     add_block_pair(coarse_values, coarse_element_blocks, C, A, B, blk)
+
+
+overload_block_types(coarse_cell_stiffness, "coarse_values")

@@ -18,6 +18,20 @@ mat33d = wp.mat33d
 vec8d = wp.types.vector(8, wp.float64)
 mat83d = wp.types.matrix((8, 3), wp.float64)
 
+# Storage types of the stiffness blocks (SolverOptions.stiffness_precision).
+BLOCK_TYPES = (wp.mat33d, wp.mat33f)
+
+
+def overload_block_types(kernel, *names: str):
+    """Instantiate a kernel generic in its stiffness-block arrays `names` for every BLOCK_TYPES at
+    import. The module is then complete before its first launch: its content hash, the kernel
+    cache's key, does not depend on which precision ran first, each precision does not recompile
+    the module, and it can be compiled ahead of time (benchmarks/prebuild_cuda.py)."""
+    for block in BLOCK_TYPES:
+        wp.overload(kernel, {name: wp.array(dtype=block) for name in names})
+    return kernel
+
+
 ZERO = wp.constant(wp.float64(0.0))
 ONE = wp.constant(wp.float64(1.0))
 TWO = wp.constant(wp.float64(2.0))

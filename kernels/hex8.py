@@ -31,6 +31,7 @@ from .common import (
     gauss_point,
     hex_corner_sign,
     mat83d,
+    overload_block_types,
     shape_grad_ref,
     shape_value,
     vec8d,
@@ -329,6 +330,9 @@ def element_stiffness(
         GvB += t.weights[6] * (t.cof @ gB)
     blk += moduli[1] * wp.outer(GvA, GvB)
     add_block_pair(values, element_blocks, e, a, b, blk)
+
+
+overload_block_types(element_stiffness, "values")
 
 
 @wp.kernel(enable_backward=False)

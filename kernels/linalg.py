@@ -15,7 +15,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import ONE, ZERO
+from .common import ONE, ZERO, overload_block_types
 
 
 @wp.func
@@ -64,6 +64,9 @@ def bsr_mv_free(
     y[i] = free_part(row_product(row_length, columns, values, x, shift, i), fixed[i])
 
 
+overload_block_types(bsr_mv_free, "values")
+
+
 @wp.kernel(enable_backward=False)
 def residual_free(
     row_length: wp.array(dtype=wp.int32),
@@ -79,6 +82,9 @@ def residual_free(
     """r = rhs - P (A + shift[0] I) e: the matrix product and the subtraction in one pass."""
     i = first + wp.tid()
     r[i] = rhs[i] - free_part(row_product(row_length, columns, values, e, shift, i), fixed[i])
+
+
+overload_block_types(residual_free, "values")
 
 
 @wp.kernel(enable_backward=False)
@@ -112,6 +118,9 @@ def block_jacobi_inverse(
             if dk > ZERO:
                 inv[k, k] = (ONE - m[k]) / dk
         inverse[i] = inv
+
+
+overload_block_types(block_jacobi_inverse, "values")
 
 
 @wp.kernel(enable_backward=False)
@@ -405,6 +414,9 @@ def chebyshev_step(
     e_out[i] = e_in[i] + di
 
 
+overload_block_types(chebyshev_step, "values")
+
+
 @wp.kernel(enable_backward=False)
 def galerkin_rows(
     restrict_offsets: wp.array(dtype=wp.int32),
@@ -468,3 +480,6 @@ def galerkin_rows(
                     k = lo * nc + I
                     if coarse_columns[k] == J:
                         coarse_values[k] = coarse_values[k] + type(coarse_values[0])(block)
+
+
+overload_block_types(galerkin_rows, "values", "coarse_values")

@@ -11,7 +11,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import gauss_point, shape_grad_ref, vec8d
+from .common import gauss_point, overload_block_types, shape_grad_ref, vec8d
 from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block_images, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
@@ -69,3 +69,6 @@ def element_stiffness_per_element(
             GvB += w[6] * QG[ib]
         blk += moduli[1] * wp.outer(GvA, GvB)
         add_block_pair(values, element_blocks, e, a, b, blk)
+
+
+overload_block_types(element_stiffness_per_element, "values")

@@ -1,0 +1,100 @@
+"""Compile every Warp module of lcewarp, its benchmarks and its tests for a CUDA architecture here,
+without a GPU (Warp's NVRTC), into a kernel-cache tarball that the device tool's install.sh
+restores on a fresh GPU machine:
+
+    python benchmarks/prebuild_cuda.py --arch 90 --out .device/kcache/kcache.tar.gz
+
+A GPU machine's minutes are scarce: kernels compiled here are not compiled there (Warp finds them
+by the module's content hash, which does not depend on the device), and a kernel that does not
+compile for CUDA fails here first. Entries already in the tarball are kept. Modules whose kernels
+are generic (typed at launch) are compiled for the overloads created so far, so some kernels may
+still compile on the device.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import io
+import pkgutil
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import warp as wp  # noqa: E402
+
+
+def import_all() -> list[str]:
+    """Import lcewarp's submodules, the benchmark scripts and the test modules (defining their kernels)."""
+    import lcewarp
+
+    names = [m.name for m in pkgutil.walk_packages(lcewarp.__path__, "lcewarp.") if not m.name.endswith("__main__")]
+    names += [p.stem for p in sorted((ROOT / "benchmarks").glob("*.py")) if p.stem != Path(__file__).stem]
+    names += [p.stem for p in sorted((ROOT / "tests").glob("test_*.py"))]
+    failed = []
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except Exception as exc:  # noqa: BLE001 (a benchmark needing a peer package, say)
+            failed.append(f"{name}: {type(exc).__name__}")
+    return failed
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--arch", type=int, default=90, help="CUDA compute capability x 10 (H100 and H200: 90)")
+    p.add_argument("--out", type=Path, default=ROOT / ".device" / "kcache" / "kcache.tar.gz")
+    a = p.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    failed = import_all()
+    from warp._src.context import user_modules
+
+    suffix = f".sm{a.arch}.cubin"
+    entries: dict[str, bytes] = {}
+    if a.out.exists():
+        with tarfile.open(a.out, "r:gz") as old:
+            for member in old.getmembers():
+                if member.isfile():
+                    entries[member.name.lstrip("./")] = old.extractfile(member).read()
+    built, skipped = 0, []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as scratch:
+        for name, module in sorted(user_modules.items()):
+            if not module._get_live_kernels():
+                continue
+            identifier = module.get_module_identifier()
+            if f"{identifier}/{identifier}{suffix}" in entries:
+                continue
+            target = Path(scratch) / identifier
+            try:
+                wp.compile_aot_module(module, arch=a.arch, module_dir=target)
+            except Exception as exc:  # noqa: BLE001 (reported: a kernel that does not compile for CUDA)
+                skipped.append(f"{name}: {type(exc).__name__}: {exc}"[:200])
+                continue
+            for f in target.iterdir():
+                entries[f"{identifier}/{f.name}"] = f.read_bytes()
+            built += 1
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(a.out, "w:gz") as tar:
+        for path, data in sorted(entries.items()):
+            info = tarfile.TarInfo(f"./{path}")
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    print(f"sm{a.arch}: {built} modules compiled in {time.perf_counter() - t0:.1f} s; {a.out} holds "
+          f"{sum(1 for k in entries if k.endswith(suffix))} cubins ({a.out.stat().st_size / 2**20:.1f} MiB)")
+    for line in failed:
+        print("not imported:", line)
+    for line in skipped:
+        print("not compiled:", line)
+    sys.exit(1 if skipped else 0)
+
+
+if __name__ == "__main__":
+    main()
