@@ -19,11 +19,13 @@
 #                                                    # light_in_run 400, bvh_check, the CUDA light tests
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
 #   bash benchmarks/gpu_session.sh first OUT PEERS   # the most wanted numbers of issues 3 and 7 in one 10-minute call
+#   bash benchmarks/gpu_session.sh second OUT        # bench_arrays 400 with the march and the surface march, CUDA light tests
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 # Through the device tool (warp in two parts, ../shared/tools/device/prepare.sh; peers' wheels and
 # scripts copied into .device/peers): call 1 carries .device/part1, .device/boot and .device/peers,
 #   source .device/boot/install.sh; cp -r .device/peers $HOME/peers
-# and within 30 s call 2 carries .device/part2, .device/boot and .device/kcache,
+# and within 30 s call 2 carries .device/part2, .device/boot and .device/kcache (first
+#   python benchmarks/prebuild_cuda.py: this checkout's kernels compiled for sm_90 here),
 #   source .device/boot/install.sh && python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . \
 #     >/dev/null 2>&1; export PYTHONUNBUFFERED=1; bash benchmarks/gpu_session.sh first $OUT $HOME/peers
 set -u
@@ -132,6 +134,14 @@ first)
   T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=30 run python3 benchmarks/bvh_check.py --device cuda
+  ;;
+second)
+  # The whole step at 400 posts with each transport (session 5: the run's light was 160 ms of a
+  # 517 ms step, against bench_light's 23-28 ms), and the CUDA light tests (CPU and CUDA agree).
+  for t in march surface_march; do
+    T=150 run python3 benchmarks/bench_arrays.py --device cuda --posts 400 --steps 2 --warmup 2 --rtol 1e-4 --light-transport $t
+  done
+  T=150 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
   ;;
 peersnow)
   bash "$0" peers "$out" "$3"
