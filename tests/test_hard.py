@@ -77,6 +77,17 @@ def test_hard_case_is_stable_converged_and_resolved_in_time(name):
     assert gap < 2.0 or log.step_warnings, f"dt = {dt} s: tip differs from dt/4 by {gap:.2f} um without a warning"
 
 
+
+def test_surface_march_follows_the_march_through_the_dense_array():
+    """The dense array's posts shade each other under oblique light while shadow edges sweep over
+    them: with the surface march (interpolated light at each post's surface) the run stays stable
+    and every tip within 0.02 um of the exact march's (measured 0.0007 um of 1.5 um)."""
+    runs = {t: run("dense-array.toml", [f'simulation.light_transport="{t}"']) for t in ("march", "surface_march")}
+    surface = runs["surface_march"]
+    assert surface.complete and surface.log.min_jacobian > 0.0 and np.all(np.isfinite(surface.tip))
+    assert np.linalg.norm(runs["march"].tip - runs["march"].tip[0], axis=-1).max() > 1.0
+    assert np.linalg.norm(surface.tip - runs["march"].tip, axis=-1).max() < 0.02
+
 def test_light_from_below_is_rejected_before_any_work():
     with pytest.raises(SceneError, match=r"lights\[0\].*below the substrate"):
         load_scene(HARD / "invalid" / "light-from-below.toml")
