@@ -339,140 +339,153 @@ def surface_transmission(
     return wp.max(transmission / wp.float64(weight), ZERO)
 
 
-@wp.kernel(enable_backward=False)
-def march_optical_depth(
-    points: wp.array(dtype=wp.vec3),
-    hexes: wp.array2d(dtype=wp.int32),
-    face_neighbors: wp.array2d(dtype=wp.int32),
-    node_element_offsets: wp.array(dtype=wp.int32),
-    node_elements: wp.array(dtype=wp.int32),
-    node_element_corner: wp.array(dtype=wp.int32),
-    attenuation: wp.array(dtype=wp.float64),
-    bvh: wp.uint64,
-    use_bvh: int,
-    triangle_element: wp.array(dtype=wp.int32),
-    triangle_structure: wp.array(dtype=wp.int32),
-    node_structure: wp.array(dtype=wp.int32),
-    inter_shadowing: int,
-    self_shadowing: int,
-    structure_lower: wp.array(dtype=wp.vec3),
-    structure_upper: wp.array(dtype=wp.vec3),
-    structure_isolated: wp.array(dtype=wp.int32),
-    toward_light: wp.vec3,
-    ray: RaySpace,
-    max_optical_depth: wp.float64,
-    offset: float,
-    stage: int,
-    nodes: wp.array(dtype=wp.int32),
-    first_node: int,
-    optical_depth: wp.array(dtype=wp.float64),
-    path_steps: wp.array(dtype=wp.int32),
-    bvh_queries: wp.array(dtype=wp.int32),
-    outside_ready: wp.array(dtype=wp.int32),
-):
-    """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
+def _march_kernel(stage: int, name: str):
+    """march_optical_depth specialized to one stage at compile time: the exact march keeps the
+    registers of a kernel without the surface march's bookkeeping (sm_90: 107, against 128 for
+    one kernel branching on the stage at run time)."""
 
-    The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
-    doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
-    float64. offset (um) moves the start of a BVH query off the surface just left. A BVH hit on
-    another structure is followed only with inter_shadowing, a hit on the ray's own structure
-    only with self_shadowing; a hit that is not followed is passed through (the query restarts
-    beyond it). path_steps counts the hexes and bvh_queries the BVH ray casts (hits and the
-    final miss) of each ray: what the march costs. Thread k marches node first_node + k (the CPU
-    splits the nodes between threads).
+    @wp.kernel(enable_backward=False, name=name)
+    def march_optical_depth(
+        points: wp.array(dtype=wp.vec3),
+        hexes: wp.array2d(dtype=wp.int32),
+        face_neighbors: wp.array2d(dtype=wp.int32),
+        node_element_offsets: wp.array(dtype=wp.int32),
+        node_elements: wp.array(dtype=wp.int32),
+        node_element_corner: wp.array(dtype=wp.int32),
+        attenuation: wp.array(dtype=wp.float64),
+        bvh: wp.uint64,
+        use_bvh: int,
+        triangle_element: wp.array(dtype=wp.int32),
+        triangle_structure: wp.array(dtype=wp.int32),
+        node_structure: wp.array(dtype=wp.int32),
+        inter_shadowing: int,
+        self_shadowing: int,
+        structure_lower: wp.array(dtype=wp.vec3),
+        structure_upper: wp.array(dtype=wp.vec3),
+        structure_isolated: wp.array(dtype=wp.int32),
+        toward_light: wp.vec3,
+        ray: RaySpace,
+        max_optical_depth: wp.float64,
+        offset: float,
+        nodes: wp.array(dtype=wp.int32),
+        first_node: int,
+        optical_depth: wp.array(dtype=wp.float64),
+        path_steps: wp.array(dtype=wp.int32),
+        bvh_queries: wp.array(dtype=wp.int32),
+        outside_ready: wp.array(dtype=wp.int32),
+    ):
+        """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
 
-    Without self-shadowing, a ray leaving an isolated structure (structure_isolated, from
-    isolated_structures with pad = 2 offset) first jumps to where it leaves the structure's bounds
-    grown by offset: its own faces, all it could meet there, would only be passed through, one BVH
-    query each (a bent voxel post's staircase surface made some rays take hundreds). The query
-    then starts within 2 offsets of the bounds, where no other structure's face can be.
+        The geometry runs in float32 (the same deformed points the BVH holds; ray-march throughput
+        doubles over float64 and path lengths keep ~1e-6 relative accuracy); the depth sums in
+        float64. offset (um) moves the start of a BVH query off the surface just left. A BVH hit on
+        another structure is followed only with inter_shadowing, a hit on the ray's own structure
+        only with self_shadowing; a hit that is not followed is passed through (the query restarts
+        beyond it). path_steps counts the hexes and bvh_queries the BVH ray casts (hits and the
+        final miss) of each ray: what the march costs. Thread k marches node first_node + k (the CPU
+        splits the nodes between threads).
 
-    stage: EXACT_RAYS marches every ray to the end. The surface march runs two launches:
-    SURFACE_RAYS over the boundary nodes marches to the end only the rays that start in air (the
-    nodes of the faces towards the light) and marks them in outside_ready; INTERIOR_RAYS then
-    marches every other ray through its own material only: where it leaves into air through a
-    face whose four corners are marked, it takes the transmission interpolated from them (the
-    light arriving at the structure's surface there) instead of following the ray upstream. A ray
-    leaving through any other face goes on exactly. nodes: the nodes to march, thread k taking
-    nodes[first_node + k] (empty: node first_node + k).
-    """
-    i = first_node + wp.tid()
-    if nodes.shape[0] > 0:
-        i = nodes[i]
-    if stage == INTERIOR_RAYS and outside_ready[i] != 0:
-        return
-    w = toward_light
-    p = points[i]
-    element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
-    if stage == SURFACE_RAYS:
-        if element >= 0:
-            outside_ready[i] = 0
-            return
-        outside_ready[i] = 1
-    depth = wp.float64(0.0)
-    steps = int(0)
-    queries = int(0)
-    stalls = int(0)
-    skip = STALL_SKIP * offset
-    previous = int(-1)
-    exit_face = int(-1)
-    left_own_box = int(0)
-    while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
-        # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
-        # the rays of a GPU warp together: they cast into the BVH at the same time afterwards,
-        # instead of each ray's cast costing the whole warp at an iteration of its own.
-        while element >= 0 and steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
+        Without self-shadowing, a ray leaving an isolated structure (structure_isolated, from
+        isolated_structures with pad = 2 offset) first jumps to where it leaves the structure's bounds
+        grown by offset: its own faces, all it could meet there, would only be passed through, one BVH
+        query each (a bent voxel post's staircase surface made some rays take hundreds). The query
+        then starts within 2 offsets of the bounds, where no other structure's face can be.
+
+        The stages (one kernel each, the others' code compiled out): EXACT_RAYS marches every ray to
+        the end. The surface march runs two launches: SURFACE_RAYS over the boundary nodes marches to the end only the rays that start in air (the
+        nodes of the faces towards the light) and marks them in outside_ready; INTERIOR_RAYS then
+        marches every other ray through its own material only: where it leaves into air through a
+        face whose four corners are marked, it takes the transmission interpolated from them (the
+        light arriving at the structure's surface there) instead of following the ray upstream. A ray
+        leaving through any other face goes on exactly. nodes: the nodes SURFACE_RAYS marches, thread
+        k taking nodes[first_node + k] (the other stages take node first_node + k).
+        """
+        i = first_node + wp.tid()
+        if wp.static(stage == SURFACE_RAYS):
+            i = nodes[i]
+        if wp.static(stage == INTERIOR_RAYS):
+            if outside_ready[i] != 0:
+                return
+        w = toward_light
+        p = points[i]
+        element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
+        if wp.static(stage == SURFACE_RAYS):
+            if element >= 0:
+                outside_ready[i] = 0
+                return
+            outside_ready[i] = 1
+        depth = wp.float64(0.0)
+        steps = int(0)
+        queries = int(0)
+        stalls = int(0)
+        skip = STALL_SKIP * offset
+        previous = int(-1)
+        exit_face = int(-1)
+        left_own_box = int(0)
+        while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
+            # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
+            # the rays of a GPU warp together: they cast into the BVH at the same time afterwards,
+            # instead of each ray's cast costing the whole warp at an iteration of its own.
+            while element >= 0 and steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
+                if stalls >= MAX_STALLS:
+                    depth += attenuation[element] * wp.float64(skip)
+                    p = p + skip * w
+                    stalls = 0
+                hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
+                t = hit[0]
+                if t < 0.0:
+                    element = -1  # degenerate crossing: continue from here as if outside
+                    previous = -1
+                    stalls += 1
+                else:
+                    depth += attenuation[element] * wp.float64(t)
+                    p = p + t * w
+                    steps += 1
+                    stalls = wp.where(t < offset, stalls + 1, 0)
+                    previous = element
+                    exit_face = int(hit[1])
+                    element = face_neighbors[element, exit_face]
+            if element >= 0 or depth >= max_optical_depth or steps + queries >= MAX_MARCH_STEPS:
+                break
+            if wp.static(stage == INTERIOR_RAYS):
+                if previous >= 0:
+                    surface = surface_transmission(points, hexes, optical_depth, outside_ready, previous, exit_face, p)
+                    if surface >= ZERO:
+                        depth += wp.where(surface > ZERO, -wp.log(surface), max_optical_depth)
+                        break
+            if use_bvh == 0:
+                break
+            # In air: where does the ray strike material again?
             if stalls >= MAX_STALLS:
-                depth += attenuation[element] * wp.float64(skip)
                 p = p + skip * w
                 stalls = 0
-            hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
-            t = hit[0]
-            if t < 0.0:
-                element = -1  # degenerate crossing: continue from here as if outside
-                previous = -1
-                stalls += 1
-            else:
-                depth += attenuation[element] * wp.float64(t)
-                p = p + t * w
-                steps += 1
-                stalls = wp.where(t < offset, stalls + 1, 0)
-                previous = element
-                exit_face = int(hit[1])
-                element = face_neighbors[element, exit_face]
-        if element >= 0 or depth >= max_optical_depth or steps + queries >= MAX_MARCH_STEPS:
-            break
-        if stage == INTERIOR_RAYS and previous >= 0:
-            surface = surface_transmission(points, hexes, optical_depth, outside_ready, previous, exit_face, p)
-            if surface >= ZERO:
-                depth += wp.where(surface > ZERO, -wp.log(surface), max_optical_depth)
+            if self_shadowing == 0 and left_own_box == 0:
+                left_own_box = 1
+                s = node_structure[i]
+                if structure_isolated[s] != 0:
+                    grow = wp.vec3(offset)
+                    p = p + box_exit(p, w, structure_lower[s] - grow, structure_upper[s] + grow) * w
+            start = p + offset * w
+            q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
+            queries += 1
+            if not q.result:
                 break
-        if use_bvh == 0:
-            break
-        # In air: where does the ray strike material again?
-        if stalls >= MAX_STALLS:
-            p = p + skip * w
-            stalls = 0
-        if self_shadowing == 0 and left_own_box == 0:
-            left_own_box = 1
-            s = node_structure[i]
-            if structure_isolated[s] != 0:
-                grow = wp.vec3(offset)
-                p = p + box_exit(p, w, structure_lower[s] - grow, structure_upper[s] + grow) * w
-        start = p + offset * w
-        q = wp.mesh_query_ray(bvh, start, w, 1.0e7)
-        queries += 1
-        if not q.result:
-            break
-        p = start + q.t * w
-        stalls = wp.where(q.t < offset, stalls + 1, 0)
-        previous = -1
-        same = triangle_structure[q.face] == node_structure[i]
-        if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
-            element = triangle_element[q.face]
-    optical_depth[i] = depth
-    path_steps[i] = steps
-    bvh_queries[i] = queries
+            p = start + q.t * w
+            stalls = wp.where(q.t < offset, stalls + 1, 0)
+            previous = -1
+            same = triangle_structure[q.face] == node_structure[i]
+            if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
+                element = triangle_element[q.face]
+        optical_depth[i] = depth
+        path_steps[i] = steps
+        bvh_queries[i] = queries
+
+    return march_optical_depth
+
+
+march_optical_depth = _march_kernel(EXACT_RAYS, "march_optical_depth")
+march_surface_rays = _march_kernel(SURFACE_RAYS, "march_surface_rays")
+march_interior_rays = _march_kernel(INTERIOR_RAYS, "march_interior_rays")
 
 
 @wp.kernel(enable_backward=False)

@@ -262,17 +262,18 @@ class LightTransport:
         are independent)."""
         m = self.model
         if not self.surface_stages:
-            stages = [(optics.EXACT_RAYS, m.node_count)]
+            stages = [(optics.march_optical_depth, optics.EXACT_RAYS, m.node_count)]
         else:
-            stages = [(optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]), (optics.INTERIOR_RAYS, m.node_count)]
-        for stage, rows in stages:
-            launch_rows(optics.march_optical_depth, rows, self.march_inputs(k, stage=stage), self.march_outputs(k),
-                        m.device, min_rows=MIN_RAYS_PER_THREAD)
+            stages = [(optics.march_surface_rays, optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]),
+                      (optics.march_interior_rays, optics.INTERIOR_RAYS, m.node_count)]
+        for kernel, stage, rows in stages:
+            launch_rows(kernel, rows, self.march_inputs(k, stage=stage), self.march_outputs(k), m.device,
+                        min_rows=MIN_RAYS_PER_THREAD)
 
     def march_inputs(self, k: int, use_bvh: bool | None = None, stage: int = optics.EXACT_RAYS) -> list:
-        """The inputs of kernels/optics.py march_optical_depth for light k but its last, the first
-        row (use_bvh=False: rays end where they leave their structure, for profiling); the stage's
-        nodes are the boundary nodes for SURFACE_RAYS, else all."""
+        """The inputs of kernels/optics.py march_optical_depth (or a surface-march stage's kernel)
+        for light k but its last, the first row (use_bvh=False: rays end where they leave their
+        structure, for profiling); the nodes list is the first stage's for SURFACE_RAYS."""
         m = self.model
         use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
@@ -281,7 +282,7 @@ class LightTransport:
             m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
             self.structure_lower, self.structure_upper, self.structure_isolated,
             wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
-            int(stage), self.surface_nodes[k] if stage == optics.SURFACE_RAYS else self._all_nodes,
+            self.surface_nodes[k] if stage == optics.SURFACE_RAYS else self._all_nodes,
         ]
 
     def march_outputs(self, k: int) -> list:
