@@ -112,10 +112,10 @@ class LightTransport:
     light, marched to the light; every other ray marched through its own structure only, taking
     where it leaves the light arriving at the surface there, interpolated on the face from those
     nodes: exact where rays leave through nodes, as for light along the voxel lattice on an
-    undeformed mesh; elsewhere it blurs the light arriving at a surface over one face. 100 posts
-    on the CPU: 3.8x faster, BVH casts per ray 3.65 -> 0.65, hexes per ray 27.5 -> 7.2, intensity
-    within 1 % of I0, RMS 0.17 %) or "recursion" (SPEC's upstream recursion: each node takes the light interpolated on the exit
-    face of its first hex, damped by exp(-lambda_e l); a sparse linear system in the nodal
+    undeformed mesh; elsewhere it blurs the light arriving at a surface over one face. 400 posts
+    on the CPU: 5x faster, BVH casts per ray 4.27 -> 0.54, up to 0.087 I0 off the march at shadow
+    edges) or "recursion" (SPEC's upstream recursion: each node takes the light interpolated on
+    the exit face of its first hex, damped by exp(-lambda_e l); a sparse linear system in the nodal
     transmissions, solved by Jacobi sweeps on the device until the largest change is below
     recursion_tol; the interpolation blurs shadow edges over a voxel per hex crossed).
     bvh_constructor: Warp's BVH builder, on every device. The SAH tree is built once on the host
@@ -186,9 +186,11 @@ class LightTransport:
             self._all_nodes = wp.zeros(0, dtype=wp.int32)
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
         # starts in air are marched).
-        boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
-        self.surface_nodes = ([self._surface_nodes(boundary, light, lit_first=wp.get_device(model.device).is_cuda)
-                               for light in self.lights] if surface else [])
+        self.surface_nodes = []
+        if surface:
+            boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
+            lit_first = wp.get_device(model.device).is_cuda
+            self.surface_nodes = [self._surface_nodes(boundary, light, lit_first) for light in self.lights]
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
