@@ -37,10 +37,12 @@ STALL_SKIP = wp.constant(64.0)
 EXACT_RAYS = wp.constant(0)
 SURFACE_RAYS = wp.constant(1)
 INTERIOR_RAYS = wp.constant(2)
-# A ray that leaves through a face at a corner whose ray was not marched by the surface stage goes on
-# exactly: the other corners' weight must exceed this (an axis-aligned ray through such a corner
-# gives them only round-off weights, and stays exact).
-SURFACE_MIN_WEIGHT = wp.constant(1.0e-3)
+# What the surface stage gave a node (outside_ready): nothing; the node's own ray, which starts in
+# air (its light is then also the light arriving from outside there); or only the light arriving
+# from outside (the node's own ray, into material, is marched by the interior stage).
+NOT_MARCHED = wp.constant(0)
+OWN_RAY_MARCHED = wp.constant(1)
+OUTSIDE_MARCHED = wp.constant(2)
 
 
 @wp.kernel(enable_backward=False)
@@ -308,35 +310,61 @@ def face_crossing_weights(p0: wp.vec3, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, x:
 
 
 @wp.func
+def on_lit_boundary_face(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    face_neighbors: wp.array2d(dtype=wp.int32),
+    node_element_offsets: wp.array(dtype=wp.int32),
+    node_elements: wp.array(dtype=wp.int32),
+    node_element_corner: wp.array(dtype=wp.int32),
+    i: int,
+    toward_light: wp.vec3,
+) -> int:
+    """1 if node i is a corner of a boundary face whose outward normal points towards the light
+    (a face rays can leave through), else 0."""
+    for k in range(node_element_offsets[i], node_element_offsets[i + 1]):
+        e = node_elements[k]
+        c = node_element_corner[k]
+        for f in range(6):
+            if face_neighbors[e, f] < 0:
+                if FACE_NODES[f, 0] == c or FACE_NODES[f, 1] == c or FACE_NODES[f, 2] == c or FACE_NODES[f, 3] == c:
+                    p0 = points[hexes[e, FACE_NODES[f, 0]]]
+                    p1 = points[hexes[e, FACE_NODES[f, 1]]]
+                    p2 = points[hexes[e, FACE_NODES[f, 2]]]
+                    p3 = points[hexes[e, FACE_NODES[f, 3]]]
+                    if wp.dot(wp.cross(p2 - p0, p3 - p1), toward_light) > 0.0:
+                        return 1
+    return 0
+
+
+@wp.func
 def surface_transmission(
     points: wp.array(dtype=wp.vec3),
     hexes: wp.array2d(dtype=wp.int32),
-    optical_depth: wp.array(dtype=wp.float64),
+    outside_depth: wp.array(dtype=wp.float64),
     outside_ready: wp.array(dtype=wp.int32),
     e: int,
     f: int,
     x: wp.vec3,
 ) -> wp.float64:
-    """Transmission exp(-tau) of the light arriving at x on boundary face f of hex e, interpolated
-    from those of the face's corners whose rays the surface stage marched (they start in air
-    there), or -1 if they carry less than SURFACE_MIN_WEIGHT of the interpolation weight at x.
+    """Transmission exp(-tau) of the light arriving from outside at x on boundary face f of hex e,
+    interpolated from the face's corners (the surface stage's outside_depth), or -1 if the stage
+    did not give a corner that light: the ray then goes on exactly.
 
     Transmission rather than depth is interpolated: across a shadow edge a face then takes the
-    mean of its lit and shadowed corners' light. A corner is left out where its ray does not start
-    in air: at a concave corner of a voxel staircase the ray runs along the next step's face, which
-    counts as inside it, so the corner's light is that of the step and not of the air beside it
-    that a ray leaving the face sees; the other corners' light is taken instead."""
-    transmission = ZERO
-    weight = float(0.0)
+    mean of its lit and shadowed corners' light. With self-shadowing on, a concave corner of a
+    voxel staircase has no outside light (its ray runs into the next step, which then counts), and
+    rays leaving next to it go on exactly: leaving such corners out instead, and interpolating the
+    others, gave the flanks of posts behind a post up to 9 % too much light under diagonal light."""
     c = wp.vec4i(hexes[e, FACE_NODES[f, 0]], hexes[e, FACE_NODES[f, 1]], hexes[e, FACE_NODES[f, 2]], hexes[e, FACE_NODES[f, 3]])
-    a = face_crossing_weights(points[c[0]], points[c[1]], points[c[2]], points[c[3]], x)
     for k in range(4):
-        if outside_ready[c[k]] != 0:
-            transmission += wp.float64(a[k]) * wp.exp(-optical_depth[c[k]])
-            weight += a[k]
-    if weight < SURFACE_MIN_WEIGHT:
-        return wp.float64(-1.0)
-    return wp.max(transmission / wp.float64(weight), ZERO)
+        if outside_ready[c[k]] == NOT_MARCHED:
+            return wp.float64(-1.0)
+    a = face_crossing_weights(points[c[0]], points[c[1]], points[c[2]], points[c[3]], x)
+    transmission = ZERO
+    for k in range(4):
+        transmission += wp.float64(a[k]) * wp.exp(-outside_depth[c[k]])
+    return wp.max(transmission, ZERO)
 
 
 def _march_kernel(stage: int, name: str):
@@ -373,6 +401,7 @@ def _march_kernel(stage: int, name: str):
         path_steps: wp.array(dtype=wp.int32),
         bvh_queries: wp.array(dtype=wp.int32),
         outside_ready: wp.array(dtype=wp.int32),
+        outside_depth: wp.array(dtype=wp.float64),
     ):
         """Optical depth (dimensionless) from every node to the light along `toward_light` (unit).
 
@@ -404,16 +433,24 @@ def _march_kernel(stage: int, name: str):
         if wp.static(stage == SURFACE_RAYS):
             i = nodes[i]
         if wp.static(stage == INTERIOR_RAYS):
-            if outside_ready[i] != 0:
+            if outside_ready[i] == OWN_RAY_MARCHED:
                 return
         w = toward_light
         p = points[i]
         element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
+        mark = int(OWN_RAY_MARCHED)
         if wp.static(stage == SURFACE_RAYS):
             if element >= 0:
-                outside_ready[i] = 0
-                return
-            outside_ready[i] = 1
+                # A ray into material at the corner of a face rays leave through (a concave corner
+                # of a staircase): without self-shadowing its own faces are passed through, so the
+                # light arriving there from outside is the ray's from the node as if in air.
+                if self_shadowing == 0 and on_lit_boundary_face(points, hexes, face_neighbors, node_element_offsets,
+                                                                node_elements, node_element_corner, i, toward_light) == 1:
+                    element = -1
+                    mark = OUTSIDE_MARCHED
+                else:
+                    outside_ready[i] = NOT_MARCHED
+                    return
         depth = wp.float64(0.0)
         steps = int(0)
         queries = int(0)
@@ -449,7 +486,7 @@ def _march_kernel(stage: int, name: str):
                 break
             if wp.static(stage == INTERIOR_RAYS):
                 if previous >= 0:
-                    surface = surface_transmission(points, hexes, optical_depth, outside_ready, previous, exit_face, p)
+                    surface = surface_transmission(points, hexes, outside_depth, outside_ready, previous, exit_face, p)
                     if surface >= ZERO:
                         depth += wp.where(surface > ZERO, -wp.log(surface), max_optical_depth)
                         break
@@ -476,6 +513,9 @@ def _march_kernel(stage: int, name: str):
             same = triangle_structure[q.face] == node_structure[i]
             if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
                 element = triangle_element[q.face]
+        if wp.static(stage == SURFACE_RAYS):
+            outside_depth[i] = depth
+            outside_ready[i] = mark
         optical_depth[i] = depth
         path_steps[i] = steps
         bvh_queries[i] = queries

@@ -177,12 +177,15 @@ class LightTransport:
             self.structure_lower = wp.zeros(structures, dtype=wp.vec3)
             self.structure_upper = wp.zeros(structures, dtype=wp.vec3)
             self.structure_isolated = wp.zeros(structures, dtype=wp.int32)
-            # The surface march's first stage: which nodes' light it gave (1), read by the second.
+            # The surface march's first stage: what it gave each node (kernels/optics.py NOT_MARCHED,
+            # OWN_RAY_MARCHED, OUTSIDE_MARCHED), read by the second.
             # Without a BVH no ray goes beyond its structure's surface: the surface march is then
             # the march, run as one stage.
             surface = transport == "surface_march" and self.bvh is not None
             self.surface_stages = surface
             self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
+            # ... and the light arriving from outside at those nodes (optical depth).
+            self.outside_depth = wp.zeros(n if surface else 0, dtype=wp.float64)
             self._all_nodes = wp.zeros(0, dtype=wp.int32)
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
         # starts in air are marched).
@@ -289,7 +292,7 @@ class LightTransport:
 
     def march_outputs(self, k: int) -> list:
         """The outputs of march_optical_depth for light k."""
-        return [self.optical_depth[k], self.path_steps, self.bvh_queries, self.outside_ready]
+        return [self.optical_depth[k], self.path_steps, self.bvh_queries, self.outside_ready, self.outside_depth]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
         """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last

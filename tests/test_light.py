@@ -210,7 +210,7 @@ def test_skipping_its_own_bounds_changes_only_the_cost_of_a_ray(device, inner):
         if not skip:
             light.structure_isolated.zero_()
         depth, steps, casts = (wp.zeros(n, dtype=t, device=device) for t in (wp.float64, wp.int32, wp.int32))
-        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts, light.outside_ready],
+        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts, light.outside_ready, light.outside_depth],
                   device=device)
         runs[skip] = depth.numpy(), casts.numpy()
     X = model.mesh.rest_positions
@@ -472,8 +472,8 @@ def test_surface_march_is_exact_where_rays_leave_through_nodes(device, rng, dire
     """Light along the voxel lattice on an undeformed mesh leaves every hex through nodes (weights
     0 or 1), so interpolating the light arriving at a surface is exact: the surface march must give
     the march's depths, in posts that shadow each other, through the staircase of a circular post
-    (whose concave corners' rays run along the next step: those corners are left out) and in a U
-    that shadows itself, with far fewer BVH casts."""
+    (whose concave corners' rays run along the next step: rays leaving next to them go on exactly)
+    and in a U that shadows itself, with far fewer BVH casts."""
     structures = [post_structure("square", 12.0, 15.0, 3.0, center=(0.0, 0.0), name="a"),
                   post_structure("circle", 15.0, 15.0, 1.5, center=(30.0, 0.0), name="b"),
                   post_structure("square", 12.0, 15.0, 3.0, center=(60.0, 3.0), name="c")]
@@ -522,6 +522,28 @@ def test_surface_march_stays_close_to_the_march_on_bent_bleached_posts(device, r
         error = np.abs(surface - exact)
         assert exact.min() < 0.03 and error.mean() < mean_tol and error.max() < max_tol
 
+
+def test_surface_march_gives_shadowed_circular_posts_their_light_without_bias(device):
+    """Circular posts in a square array lit along its diagonal: light passing a front post grazes
+    the staircase flanks of the posts behind it. Interpolating only the corners whose own rays
+    start in air (the convex corners, which stick out into the light) gave those posts 7-14 % too
+    much light at 6 and 3 um; the concave corners' light from outside (their rays from the node
+    as if in air, which is what self-shadowing off means) takes the bias out: each post's mean
+    intensity within 1 % of the march."""
+    mesh = build_hex_mesh([post_structure("circle", 30.0, 12.0, 3.0, center=(75.0 * i, 75.0 * j), name=f"p{i}{j}")
+                           for i in range(3) for j in range(3)])
+    model = Model(mesh, device=device)
+    lights = lamp_pair((1.0, 1.0, 0.0), 1.0)
+    state = State(model)
+    mean = {}
+    for transport in ("march", "surface_march"):
+        light = LightTransport(model, lights, self_shadowing=False, transport=transport)
+        light.update(state, 0.0)
+        intensity = state.intensity.numpy()
+        mean[transport] = np.array([intensity[mesh.structure_of_node == k].mean() for k in range(9)])
+    shadowed = mean["march"] < 0.5 * mean["march"].max()
+    assert shadowed.sum() >= 3
+    np.testing.assert_allclose(mean["surface_march"], mean["march"], rtol=0.01)
 
 def test_surface_march_converges_to_the_march_under_refinement():
     """Oblique light through a post onto the one behind it: the light arriving at the back post,
@@ -642,7 +664,7 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
     threaded = light.optical_depth[0].numpy().copy()
     single = wp.zeros(model.node_count, dtype=wp.float64, device="cpu")
     wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0) + [0],
-              outputs=[single, light.path_steps, light.bvh_queries, light.outside_ready], device="cpu")
+              outputs=[single, light.path_steps, light.bvh_queries, light.outside_ready, light.outside_depth], device="cpu")
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
 
