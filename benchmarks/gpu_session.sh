@@ -19,6 +19,7 @@
 #                                                    # light_in_run 400, bvh_check, the CUDA light tests
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
 #   bash benchmarks/gpu_session.sh first OUT PEERS   # the most wanted numbers of issues 3 and 7 in one 10-minute call
+#   bash benchmarks/gpu_session.sh short OUT PEERS   # bench_light 400 (both marches) and the peers on one card, ~6 min
 #   bash benchmarks/gpu_session.sh second OUT        # bench_arrays 400 with the march and the surface march, CUDA light tests
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 # Through the device tool (warp in two parts, ../shared/tools/device/prepare.sh; peers' wheels and
@@ -134,6 +135,18 @@ first)
   T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=30 run python3 benchmarks/bvh_check.py --device cuda
+  ;;
+short)
+  # Issue 3's light at 400 posts with each transport and issue 7's peers on one card, for a
+  # session with little device time left (~6 minutes).
+  light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  T=150 run python3 benchmarks/bench_light.py $light --transports march,surface_march
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  if ls "$3"/*.whl >/dev/null 2>&1; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
+  fi
+  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=80 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
+  T=80 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
   ;;
 second)
   # The whole step at 400 posts with each transport (session 5: the run's light was 160 ms of a
