@@ -62,7 +62,7 @@ class SimulationSection(_Section):
     # Light transport (lcewarp/light.py): every node's ray marched hex by hex to the light (exact path
     # lengths); the surface march (rays marched to the light from the lit surface nodes only; the
     # others march through their own structure and take the light arriving at its surface,
-    # interpolated on the face: 3.8x faster at 100 posts on the CPU); or SPEC's upstream recursion.
+    # interpolated on the face: 3-5x faster at 100-400 posts on the CPU); or SPEC's upstream recursion.
     light_transport: Literal["march", "surface_march", "recursion"] = "march"
     # A ray stops once the light it would carry is below this fraction of the incident intensity
     # (optical depth ln(1/light_cutoff)): a node deeper in shadow gets less than light_cutoff * I0.
