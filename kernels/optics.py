@@ -420,14 +420,17 @@ def _march_kernel(stage: int, name: str):
         query each (a bent voxel post's staircase surface made some rays take hundreds). The query
         then starts within 2 offsets of the bounds, where no other structure's face can be.
 
-        The stages (one kernel each, the others' code compiled out): EXACT_RAYS marches every ray to
-        the end. The surface march runs two launches: SURFACE_RAYS over the boundary nodes marches to the end only the rays that start in air (the
-        nodes of the faces towards the light) and marks them in outside_ready; INTERIOR_RAYS then
-        marches every other ray through its own material only: where it leaves into air through a
-        face whose four corners are marked, it takes the transmission interpolated from them (the
-        light arriving at the structure's surface there) instead of following the ray upstream. A ray
-        leaving through any other face goes on exactly. nodes: the nodes SURFACE_RAYS marches, thread
-        k taking nodes[first_node + k] (the other stages take node first_node + k).
+        The stages (one kernel each, the others' code compiled out): EXACT_RAYS marches every ray
+        to the end. The surface march runs two launches. SURFACE_RAYS, over the boundary nodes,
+        marches to the end the rays that start in air (nodes of the faces towards the light) and,
+        without self-shadowing, the light from outside at the concave corners of those faces (as if
+        their rays started in air); outside_ready and outside_depth record what it gave.
+        INTERIOR_RAYS then marches every other ray through its own material only: where it leaves
+        into air, it takes the light arriving from outside there, interpolated from the exit face's
+        corners (surface_transmission), instead of following the ray upstream; a ray leaving
+        through a face with a corner without that light goes on exactly. nodes: the nodes
+        SURFACE_RAYS marches, thread k taking nodes[first_node + k] (the other stages take node
+        first_node + k).
         """
         i = first_node + wp.tid()
         if wp.static(stage == SURFACE_RAYS):
