@@ -20,6 +20,7 @@
 #   bash benchmarks/gpu_session.sh peersnow OUT PEERS  # issue 7's GPU peers on one card, and the warm one-post solve's kernels
 #   bash benchmarks/gpu_session.sh first OUT PEERS   # the most wanted numbers of issues 3 and 7 in one 10-minute call
 #   bash benchmarks/gpu_session.sh short OUT PEERS   # bench_light 400 (both marches) and the peers on one card, ~6 min
+#   bash benchmarks/gpu_session.sh tiny OUT          # bench_light 400 (run's scene, both marches), CUDA surface-march tests, ~2.5 min
 #   bash benchmarks/gpu_session.sh second OUT        # bench_arrays 400 with the march and the surface march, CUDA light tests
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 # Through the device tool (warp in two parts, ../shared/tools/device/prepare.sh; peers' wheels and
@@ -147,6 +148,13 @@ short)
   fi
   PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=80 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
   T=80 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  ;;
+tiny)
+  # Issue 3's 10 ms target alone, for a session with ~3 minutes of device time left.
+  light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  T=100 run python3 benchmarks/bench_light.py $light --transports surface_march,march --light-cutoffs 1e-11,1e-5
+  T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda and surface"
+  exit 0
   ;;
 second)
   # The whole step at 400 posts with each transport (session 5: the run's light was 160 ms of a
