@@ -434,11 +434,13 @@ def galerkin_rows(
     first: int,
     coarse_values: wp.array(dtype=Any),
 ):
-    """Row I = first + tid of coarse_values += P^T A P (coarse_values zeroed before): the thread
-    gathers over the fine nodes i of column I of P (restrict_*, as linalg.restrict takes them) and
-    their stored blocks (i, j), and adds w_iI A_ij w_jJ into (I, J) for every parent J of j. Each
-    thread writes only its own row: no atomics, the same sums on every run, and the CPU can split
-    the rows between threads.
+    """The upper triangle (J >= I) of row I = first + tid of coarse_values += P^T A P
+    (coarse_values zeroed before): the thread gathers over the fine nodes i of column I of P
+    (restrict_*, as linalg.restrict takes them) and their stored blocks (i, j), and adds
+    w_iI A_ij w_jJ into (I, J) for every parent J >= I of j. Each thread writes only its own row:
+    no atomics, the same sums on every run, and the CPU can split the rows between threads. The
+    product is symmetric: mirror_lower_blocks fills the lower triangle after it, for half the
+    arithmetic (the peers' post on the CPU: 29 -> 16 ms per refresh).
 
     P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
     multigrid's prolongation. The coarse pattern (the coarse voxel mesh's node adjacency) holds
@@ -461,7 +463,7 @@ def galerkin_rows(
             for l in range(8):
                 J = parents[j, l]
                 wj = weights[j, l]
-                if J >= 0 and wj != ZERO:
+                if J >= I and wj != ZERO:  # the upper triangle; mirror_lower_blocks copies it below
                     right = wj * wp.cw_mul(free_j, one - coarse_fixed[J])
                     # Binary search of J over the slots of coarse row I.
                     lo = int(0)
@@ -483,3 +485,25 @@ def galerkin_rows(
 
 
 overload_block_types(galerkin_rows, "values", "coarse_values")
+
+
+@wp.kernel(enable_backward=False)
+def mirror_lower_blocks(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    transpose_index: wp.array(dtype=wp.int32),
+    first: int,
+    values: wp.array(dtype=Any),
+):
+    """Blocks (I, J), J < I, of row I = first + tid set to the transpose of (J, I) (block index
+    transpose_index[k]), which lies in the upper triangle: a symmetric operator from its upper
+    half, exactly symmetric. Rows write only their lower blocks and read only upper ones."""
+    I = first + wp.tid()
+    n = row_length.shape[0]
+    for slot in range(row_length[I]):
+        k = slot * n + I
+        if columns[k] < I:
+            values[k] = wp.transpose(values[transpose_index[k]])
+
+
+overload_block_types(mirror_lower_blocks, "values")

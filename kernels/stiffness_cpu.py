@@ -11,14 +11,13 @@ from typing import Any
 
 import warp as wp
 
-from .common import gauss_point, overload_block_types, shape_grad_ref, vec8d
-from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block_images, mean_dilatation_moduli, upper_pair
+from .common import gauss_point, overload_block_types, shape_grad_ref
+from .hex8 import GaussPointTerms, add_block_pair, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
 wp.set_module_options({"max_unroll": 1})
 
 mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
-mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
 mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights of Gauss point g
 
 
@@ -32,26 +31,40 @@ def element_stiffness_per_element(
     values: wp.array(dtype=Any),
 ):
     """Add all 64 stiffness blocks of element e = elements[tid] (uN/um) to the block values, as
-    element_stiffness does (threads share no node when `elements` is one of Model.element_groups)."""
+    element_stiffness does (threads share no node when `elements` is one of Model.element_groups).
+
+    hex8.gauss_point_block_images per (pair, Gauss point), with what depends on one node only
+    formed once per (Gauss point, node) instead of once per pair: the left factors
+    u = 4 psi_11 p + 2 psi_1J q, v = 2 psi_1J p + psi_JJ q of its two outer products, n.G, and
+    F skew(G) for psi_J skew(F (GA x GB)) = psi_J skew(F skew(GA) GB)."""
     e = elements[wp.tid()]
     n = director[e]
     moduli = mean_dilatation_moduli(terms, e, mat)
     G = mat643d()
     FG = mat643d()
     QG = mat643d()
-    Fs = mat243d()
-    W = mat88d()
+    UG = mat643d()
+    VG = mat643d()
+    NG = mat88d()  # n . G, row g
+    C = mat88d()  # row g: (w3, w4, psi_J + U'(Jbar), w6)
     for g in range(8):
         t = terms[e, g]
+        w = t.weights
         xi = gauss_point(g)
-        W[g] = t.weights
-        for r in range(3):
-            Fs[3 * g + r] = wp.vec3d(t.F[r, 0], t.F[r, 1], t.F[r, 2])
+        C[g, 0] = w[3]
+        C[g, 1] = w[4]
+        C[g, 2] = w[5] + w[6] * moduli[0]
+        C[g, 3] = w[6]
         for a in range(8):
             ga = t.shape_map @ shape_grad_ref(a, xi)
+            fa = t.F @ ga
+            qa = t.cof @ ga
             G[8 * g + a] = ga
-            FG[8 * g + a] = t.F @ ga
-            QG[8 * g + a] = t.cof @ ga
+            FG[8 * g + a] = fa
+            QG[8 * g + a] = qa
+            UG[8 * g + a] = wp.float64(4.0) * w[0] * fa + wp.float64(2.0) * w[1] * qa
+            VG[8 * g + a] = wp.float64(2.0) * w[1] * fa + w[2] * qa
+            NG[g, a] = wp.dot(n, ga)
     for pair in range(36):
         ab = upper_pair(pair)
         a = ab[0]
@@ -60,13 +73,17 @@ def element_stiffness_per_element(
         GvA = wp.vec3d()
         GvB = wp.vec3d()
         for g in range(8):
-            w = vec8d(W[g])
-            F = wp.matrix_from_rows(Fs[3 * g], Fs[3 * g + 1], Fs[3 * g + 2])
+            t = terms[e, g]
             ia = 8 * g + a
             ib = 8 * g + b
-            blk += gauss_point_block_images(w, F, G[ia], FG[ia], QG[ia], G[ib], FG[ib], QG[ib], n, moduli[0])
-            GvA += w[6] * QG[ia]
-            GvB += w[6] * QG[ib]
+            gA = G[ia]
+            gB = G[ib]
+            gAgB = wp.dot(gA, gB)
+            identity_part = C[g, 0] * gAgB + C[g, 1] * (wp.float64(1.5) * NG[g, a] * NG[g, b] - wp.float64(0.5) * gAgB)
+            blk += (wp.outer(UG[ia], FG[ib]) + wp.outer(VG[ia], QG[ib]) + identity_part * wp.identity(n=3, dtype=wp.float64)
+                    - C[g, 2] * wp.skew(t.F @ wp.cross(gA, gB)))
+            GvA += C[g, 3] * QG[ia]
+            GvB += C[g, 3] * QG[ib]
         blk += moduli[1] * wp.outer(GvA, GvB)
         add_block_pair(values, element_blocks, e, a, b, blk)
 

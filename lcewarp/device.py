@@ -60,6 +60,14 @@ def cpu_cores() -> int:
 
 _POOL: ThreadPoolExecutor | None = None
 _LOADED: set = set()  # launch signatures whose module is loaded (see run_cpu_chunks)
+_RECORDING: "HostGraph | None" = None  # the HostGraph that launch and launch_rows add to (see HostGraph.capture)
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=cpu_cores(), thread_name_prefix="lcewarp-cpu")
+    return _POOL
 
 
 def cpu_chunks(count: int, min_chunk: int) -> list[tuple[int, int]]:
@@ -76,17 +84,64 @@ def run_cpu_chunks(signature, launch, chunks: list[tuple[int, int]]) -> None:
     module (a kernel's first launch, or a generic kernel's first with new argument types) is not
     thread-safe: the first call for a signature (the kernel, and the dtypes of its generic
     arguments) runs its first chunk here."""
-    global _POOL
     if len(chunks) == 1:
         launch(chunks[0])
         return
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=cpu_cores(), thread_name_prefix="lcewarp-cpu")
     if signature not in _LOADED:
         launch(chunks[0])
         _LOADED.add(signature)
         chunks = chunks[1:]
-    list(_POOL.map(launch, chunks))
+    list(_pool().map(launch, chunks))
+
+
+class HostGraph:
+    """The CPU's stand-in for a CUDA graph: the kernel launches of a capture-safe function (no
+    host reads, no allocation, the same arrays every time), recorded once as ``wp.Launch`` objects
+    and replayed. A Warp launch from Python packs its arguments each time (~20-35 us with a dozen
+    arguments, plus launch_rows' chunking); a replayed one costs ~4 us. The PCG iteration of one
+    post on the CPU is ~50 launches of 0.05-1 ms each, so this is ~10 % of its time.
+
+    Only launches made through :func:`launch` and :func:`launch_rows` are recorded: a function
+    captured here must launch through them alone (a direct ``wp.launch`` would run once, at
+    capture, and never again; the replay-equals-direct test of the PCG would catch it)."""
+
+    def __init__(self):
+        self.groups: list[list] = []  # launches in order; a group of several runs them from threads
+
+    @staticmethod
+    def capture(fn) -> "HostGraph":
+        """Run fn() once, recording its launches; returns the graph."""
+        global _RECORDING
+        if _RECORDING is not None:
+            raise RuntimeError("HostGraph.capture does not nest")
+        graph = HostGraph()
+        _RECORDING = graph
+        try:
+            fn()
+        finally:
+            _RECORDING = None
+        return graph
+
+    def replay(self) -> None:
+        for group in self.groups:
+            if len(group) == 1:
+                group[0].launch()
+            else:
+                list(_pool().map(_run_recorded, group))
+
+
+def _run_recorded(cmd) -> None:
+    cmd.launch()
+
+
+def launch(kernel, dim: int, inputs: list, outputs: list, device, **kwargs) -> None:
+    """wp.launch, recorded into the HostGraph being captured, if any (CPU only)."""
+    if _RECORDING is None or wp.get_device(device).is_cuda:
+        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, **kwargs)
+        return
+    cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, record_cmd=True, **kwargs)
+    cmd.launch()
+    _RECORDING.groups.append([cmd])
 
 
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
@@ -101,6 +156,16 @@ def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows
     if wp.get_device(device).is_cuda:
         wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
         return
+    min_rows = MIN_ROWS_PER_THREAD if min_rows is None else min_rows
+    if rows < 2 * min_rows:  # one thread: skip the chunking's bookkeeping (this is most launches)
+        launch(kernel, rows, inputs + [0], outputs, device)
+        return
     signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
-    run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
-                   cpu_chunks(rows, MIN_ROWS_PER_THREAD if min_rows is None else min_rows))
+    chunks = cpu_chunks(rows, min_rows)
+    if _RECORDING is None:
+        run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
+                       chunks)
+        return
+    cmds = [wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device, record_cmd=True) for c in chunks]
+    run_cpu_chunks(signature, lambda k: cmds[k].launch(), list(range(len(cmds))))
+    _RECORDING.groups.append(cmds)

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from lcewarp.device import cpu_chunks, launch_rows, run_cpu_chunks
+from lcewarp.device import HostGraph, cpu_chunks, launch, launch_rows, run_cpu_chunks
 from lcewarp.kernels import hex8, linalg, stiffness_cpu
 
 
@@ -143,6 +143,7 @@ class EquilibriumSolver:
         self.gauss_terms = wp.zeros((e, 8), dtype=hex8.GaussPointTerms, device=model.device)
         self._use_graph = wp.get_device(model.device).is_cuda
         self._pcg_graphs = {}
+        self._host_graphs = {}  # the CPU's recorded PCG iteration, by preconditioner (see _pcg_loop)
         self._multigrid = None
         self._jacobi_only = False
         self.preconditioner_fallbacks = 0
@@ -280,7 +281,7 @@ class EquilibriumSolver:
             wp.launch(tiled, dim=blocks * linalg.DOT_BLOCK, inputs=inputs, outputs=outputs, block_dim=linalg.DOT_BLOCK,
                       device=m.device)
         else:
-            wp.launch(serial, dim=m.node_count, inputs=inputs, outputs=outputs, device=m.device)
+            launch(serial, m.node_count, inputs, outputs, m.device)
 
     def dot(self, a, b) -> float:
         """a . b as a Python float (synchronizes)."""
@@ -320,8 +321,7 @@ class EquilibriumSolver:
         if mg is not None:
             mg.apply(r, z)
         else:
-            wp.launch(linalg.apply_block_diagonal, dim=self.model.node_count, inputs=[self.block_inverse, r],
-                      outputs=[z], device=self.model.device)
+            launch(linalg.apply_block_diagonal, self.model.node_count, [self.block_inverse, r], [z], self.model.device)
 
     def _pcg_iteration(self):
         self.hessian_product(self.cg_p, self.cg_q)
@@ -331,9 +331,7 @@ class EquilibriumSolver:
         self._precondition(self.cg_r, self.cg_z)
         self._reduce(linalg.residual_dots_tiled, linalg.residual_dots_serial, [self.cg_r, self.cg_z], [self.rz_new, self.rr])
         launch_rows(linalg.pcg_update_p, n, [self.rz, self.rz_new, self.pq, self.cg_z], [self.cg_p], dev)
-        wp.launch(
-            linalg.pcg_advance, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.pq, self.tol2], outputs=[self.counters], device=dev
-        )
+        launch(linalg.pcg_advance, 1, [self.rz, self.rz_new, self.rr, self.pq, self.tol2], [self.counters], dev)
 
     def solve_linear(self, rhs, rel_tol: float) -> tuple[int, bool]:
         """Approximately solve P (H + shift) d = rhs into ``self.direction`` by block-Jacobi PCG.
@@ -363,19 +361,21 @@ class EquilibriumSolver:
     def _run_pcg(self, rel_tol: float) -> tuple[int, int]:
         """(iterations, breakdown): breakdown 0 none, 1 non-positive curvature, 2 indefinite preconditioner."""
         self.cg_rel_tol.fill_(float(rel_tol))
+        key = "jacobi" if self._jacobi_only or self.multigrid is None else "multigrid"
         if self._use_graph:
-            key = "jacobi" if self._jacobi_only or self.multigrid is None else "multigrid"
             if key not in self._pcg_graphs:
                 with wp.ScopedCapture(device=self.model.device, force_module_load=False) as capture:
                     self._pcg_loop()
                 self._pcg_graphs[key] = capture.graph
             wp.capture_launch(self._pcg_graphs[key])
         else:
-            self._pcg_loop()
+            self._pcg_loop(key)
         iterations, breakdown = (int(v) for v in self.counters.numpy()[1:3])
         return iterations, breakdown
 
-    def _pcg_loop(self) -> None:
+    def _pcg_loop(self, host_key: str | None = None) -> None:
+        """The PCG loop; the iterations run as a CUDA while node when captured, and on the CPU
+        (host_key given) as a HostGraph of the iteration, recorded on the first solve."""
         m = self.model
         rhs = self.rhs
         wp.launch(linalg.pcg_init, dim=m.node_count, inputs=[rhs], outputs=[self.direction, self.cg_r], device=m.device)
@@ -390,7 +390,16 @@ class EquilibriumSolver:
             outputs=[self.tol2, self.counters, self.pq, self.rz_new],
             device=m.device,
         )
-        wp.capture_while(self.counters, self._pcg_iteration)
+        if host_key is None:
+            wp.capture_while(self.counters, self._pcg_iteration)
+            return
+        running = self.counters.numpy()  # a view of the device array on the CPU
+        while running[0]:
+            graph = self._host_graphs.get(host_key)
+            if graph is None:
+                self._host_graphs[host_key] = HostGraph.capture(self._pcg_iteration)
+            else:
+                graph.replay()
 
     # ---- Newton ---------------------------------------------------------------------------
     def load_norm(self, trans_fraction) -> float:

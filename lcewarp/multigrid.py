@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from lcewarp.device import launch_rows
+from lcewarp.device import launch, launch_rows
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
@@ -113,6 +113,24 @@ def coarsen(mesh, fixed: np.ndarray):
     return cmesh, cfixed, parents, weights, children
 
 
+def transpose_blocks(row_length: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """For each block index k of a symmetric slot-major pattern (lcewarp.topology), holding (i, j),
+    the block index of (j, i); unused slots point to themselves."""
+    n = len(row_length)
+    k = np.arange(len(columns))
+    rows, slots = k % n, k // n
+    used = slots < row_length[rows]
+    keys = rows[used].astype(np.int64) * n + columns[used]
+    order = np.argsort(keys)
+    wanted = columns[used].astype(np.int64) * n + rows[used]
+    found = order[np.searchsorted(keys[order], wanted)]
+    if not np.array_equal(keys[found], wanted):
+        raise ValueError("block pattern is not symmetric")
+    transpose = k.copy()
+    transpose[np.flatnonzero(used)] = np.flatnonzero(used)[found]
+    return transpose.astype(np.int32)
+
+
 def transpose_prolongation(parents: np.ndarray, weights: np.ndarray, coarse_count: int):
     """P^T by rows (coarse nodes): offsets (coarse_count + 1,) int32, fine node and weight of each
     entry (fine nodes ascending within a row), from P by rows: parents, weights (fine, 8)."""
@@ -143,6 +161,7 @@ class Level:
     d: object = None
     diag: object = None  # index of each row's diagonal block (k > 0)
     children: object = None  # (k > 0) the finer level's elements in each of this level's cells
+    transpose: object = None  # (k > 0) block index of (j, i) for each stored block (i, j)
 
 
 class MultigridPreconditioner:
@@ -203,7 +222,8 @@ class MultigridPreconditioner:
             with wp.ScopedDevice(device):
                 lv = Level(cmodel, cmodel.row_length, cmodel.columns, wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
                            wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index,
-                           children=wp.array(children, dtype=wp.int32))
+                           children=wp.array(children, dtype=wp.int32),
+                           transpose=wp.array(transpose_blocks(cmodel.row_length.numpy(), cmodel.columns.numpy()), dtype=wp.int32))
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
         for lv in self.levels:
@@ -237,6 +257,7 @@ class MultigridPreconditioner:
                 launch_rows(linalg.galerkin_rows, lv.model.node_count,
                             [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
                              fine.weights, lv.model.fixed, lv.row_length, lv.columns], [lv.values], dev, min_rows=64)
+                launch_rows(linalg.mirror_lower_blocks, lv.model.node_count, [lv.row_length, lv.columns, lv.transpose], [lv.values], dev)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 
@@ -368,8 +389,8 @@ class MultigridPreconditioner:
         m = lv.model
         n, dev = m.node_count, m.device
         if k == len(self.levels) - 1:
-            wp.launch(linalg.dense_block_solve, dim=n, inputs=[rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
-                      outputs=[e], device=dev)
+            launch(linalg.dense_block_solve, n, [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node], [e],
+                   dev)
             return
         self._smooth(k, rhs, e, from_zero=True)
         launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev)

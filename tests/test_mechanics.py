@@ -592,6 +592,40 @@ def test_cpu_row_kernels_split_between_threads_give_the_same_solve(monkeypatch):
     assert results[0][1:] == results[1][1:]
 
 
+@pytest.mark.parametrize("preconditioner, cores", [("multigrid", 1), ("multigrid", 3), ("jacobi", 1)])
+def test_cpu_pcg_replayed_from_its_recorded_launches_is_the_direct_pcg(monkeypatch, preconditioner, cores):
+    """On the CPU the PCG iteration is recorded once (lcewarp.device.HostGraph) and replayed: the
+    Newton-PCG solve, three solves in a row with the cis field changing, is the same bit for bit
+    as launching every kernel from Python. A launch the recording missed would run only in the
+    iteration that recorded it, and the solves would part."""
+    import lcewarp.device as device
+    import lcewarp.mechanics as mechanics
+
+    monkeypatch.setattr(device, "cpu_cores", lambda: cores)
+    monkeypatch.setattr(device, "MIN_ROWS_PER_THREAD", 256)
+    results = []
+    for replay in (True, False):
+        if not replay:
+            monkeypatch.setattr(mechanics.HostGraph, "capture", staticmethod(lambda fn: fn()))
+        model = post_model("cpu", 12.0, 60.0, 3.0)
+        x = model.mesh.rest_positions[:, 0]
+        solver = EquilibriumSolver(model, SolverOptions(rtol=1e-8, preconditioner=preconditioner))
+        state, runs = State(model), []
+        for cis in (0.3, 0.5, 0.6):
+            state.trans_fraction.assign(np.where(x > x.max() - 3.5, 1.0 - cis, 1.0))
+            report = solver.solve(state)
+            assert report.converged
+            runs.append((state.positions.numpy().copy(), report.newton_iterations, report.cg_iterations))
+        graphs = [g for g in solver._host_graphs.values() if g is not None]
+        assert bool(graphs) == replay
+        if replay:  # with several cores the large launches were recorded as one launch per core
+            assert max(len(group) for group in graphs[0].groups) == (2 if cores > 1 else 1)
+        results.append(runs)
+    for (a, *counts_a), (b, *counts_b) in zip(*results):
+        np.testing.assert_array_equal(a, b)
+        assert counts_a == counts_b
+
+
 @pytest.mark.parametrize("n", [1, 255, 1000])
 def test_block_reductions_match_the_sums(device, rng, n):
     """The CUDA PCG's sums (a tile reduction and one atomic per block) run on the CPU too: the
