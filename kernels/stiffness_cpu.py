@@ -3,7 +3,8 @@
 element_stiffness (kernels/hex8.py) runs 36 threads per element, the layout a GPU wants. On the
 CPU they run one after another and each recomputes, per Gauss point, its two shape gradients and
 their images under F and cof F; here they are computed once per element (8 per Gauss point
-instead of 72), and the Gauss point terms are read once. The same blocks to round-off (tested).
+instead of 72), with the factors of the block that depend on one node only, and the Gauss point
+terms are read once. The same blocks to round-off (tested).
 No loop is unrolled (module option), which keeps the compilation short.
 """
 
@@ -18,6 +19,7 @@ from .hyperelastic import MaterialParams
 wp.set_module_options({"max_unroll": 1})
 
 mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
+mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
 mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights of Gauss point g
 
 
@@ -36,7 +38,7 @@ def element_stiffness_per_element(
     hex8.gauss_point_block_images per (pair, Gauss point), with what depends on one node only
     formed once per (Gauss point, node) instead of once per pair: the left factors
     u = 4 psi_11 p + 2 psi_1J q, v = 2 psi_1J p + psi_JJ q of its two outer products, n.G, and
-    F skew(G) for psi_J skew(F (GA x GB)) = psi_J skew(F skew(GA) GB)."""
+    the Gauss point's weights."""
     e = elements[wp.tid()]
     n = director[e]
     moduli = mean_dilatation_moduli(terms, e, mat)
@@ -45,6 +47,7 @@ def element_stiffness_per_element(
     QG = mat643d()
     UG = mat643d()
     VG = mat643d()
+    Fs = mat243d()
     NG = mat88d()  # n . G, row g
     C = mat88d()  # row g: (w3, w4, psi_J + U'(Jbar), w6)
     for g in range(8):
@@ -55,6 +58,8 @@ def element_stiffness_per_element(
         C[g, 1] = w[4]
         C[g, 2] = w[5] + w[6] * moduli[0]
         C[g, 3] = w[6]
+        for r in range(3):
+            Fs[3 * g + r] = wp.vec3d(t.F[r, 0], t.F[r, 1], t.F[r, 2])
         for a in range(8):
             ga = t.shape_map @ shape_grad_ref(a, xi)
             fa = t.F @ ga
@@ -73,7 +78,7 @@ def element_stiffness_per_element(
         GvA = wp.vec3d()
         GvB = wp.vec3d()
         for g in range(8):
-            t = terms[e, g]
+            F = wp.matrix_from_rows(Fs[3 * g], Fs[3 * g + 1], Fs[3 * g + 2])
             ia = 8 * g + a
             ib = 8 * g + b
             gA = G[ia]
@@ -81,7 +86,7 @@ def element_stiffness_per_element(
             gAgB = wp.dot(gA, gB)
             identity_part = C[g, 0] * gAgB + C[g, 1] * (wp.float64(1.5) * NG[g, a] * NG[g, b] - wp.float64(0.5) * gAgB)
             blk += (wp.outer(UG[ia], FG[ib]) + wp.outer(VG[ia], QG[ib]) + identity_part * wp.identity(n=3, dtype=wp.float64)
-                    - C[g, 2] * wp.skew(t.F @ wp.cross(gA, gB)))
+                    - C[g, 2] * wp.skew(F @ wp.cross(gA, gB)))
             GvA += C[g, 3] * QG[ia]
             GvB += C[g, 3] * QG[ib]
         blk += moduli[1] * wp.outer(GvA, GvB)
