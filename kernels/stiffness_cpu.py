@@ -12,7 +12,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import gauss_point, overload_block_types, shape_grad_ref
+from .common import HALF, ZERO, gauss_point, overload_block_types, shape_grad_ref
 from .hex8 import GaussPointTerms, add_block_pair, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
@@ -20,6 +20,7 @@ wp.set_module_options({"max_unroll": 1})
 
 mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
 mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
+mat83d = wp.types.matrix(shape=(8, 3), dtype=wp.float64)  # row a: a vector of node a
 mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights of Gauss point g
 
 
@@ -38,7 +39,9 @@ def element_stiffness_per_element(
     hex8.gauss_point_block_images per (pair, Gauss point), with what depends on one node only
     formed once per (Gauss point, node) instead of once per pair: the left factors
     u = 4 psi_11 p + 2 psi_1J q, v = 2 psi_1J p + psi_JJ q of its two outer products, n.G, and
-    the Gauss point's weights."""
+    the Gauss point's weights; the identity and skew terms are summed over the Gauss points as a
+    scalar and an axial vector and formed once per pair, and the mean dilatation's rank-one
+    factor sum_g w6 cof F G once per node."""
     e = elements[wp.tid()]
     n = director[e]
     moduli = mean_dilatation_moduli(terms, e, mat)
@@ -70,26 +73,31 @@ def element_stiffness_per_element(
             UG[8 * g + a] = wp.float64(4.0) * w[0] * fa + wp.float64(2.0) * w[1] * qa
             VG[8 * g + a] = wp.float64(2.0) * w[1] * fa + w[2] * qa
             NG[g, a] = wp.dot(n, ga)
+    # sum_g w6 cof F G of each node: the mean dilatation's rank-one term is its outer product.
+    QV = mat83d()
+    for a in range(8):
+        q = wp.vec3d()
+        for g in range(8):
+            q += C[g, 3] * QG[8 * g + a]
+        QV[a] = q
     for pair in range(36):
         ab = upper_pair(pair)
         a = ab[0]
         b = ab[1]
-        blk = wp.mat33d()
-        GvA = wp.vec3d()
-        GvB = wp.vec3d()
+        blk = moduli[1] * wp.outer(QV[a], QV[b])
+        identity_part = ZERO  # the I and skew terms summed over the Gauss points, applied once
+        axial = wp.vec3d()
         for g in range(8):
-            F = wp.matrix_from_rows(Fs[3 * g], Fs[3 * g + 1], Fs[3 * g + 2])
             ia = 8 * g + a
             ib = 8 * g + b
             gA = G[ia]
             gB = G[ib]
             gAgB = wp.dot(gA, gB)
-            identity_part = C[g, 0] * gAgB + C[g, 1] * (wp.float64(1.5) * NG[g, a] * NG[g, b] - wp.float64(0.5) * gAgB)
-            blk += (wp.outer(UG[ia], FG[ib]) + wp.outer(VG[ia], QG[ib]) + identity_part * wp.identity(n=3, dtype=wp.float64)
-                    - C[g, 2] * wp.skew(F @ wp.cross(gA, gB)))
-            GvA += C[g, 3] * QG[ia]
-            GvB += C[g, 3] * QG[ib]
-        blk += moduli[1] * wp.outer(GvA, GvB)
+            identity_part += C[g, 0] * gAgB + C[g, 1] * (wp.float64(1.5) * NG[g, a] * NG[g, b] - HALF * gAgB)
+            F = wp.matrix_from_rows(Fs[3 * g], Fs[3 * g + 1], Fs[3 * g + 2])
+            axial += C[g, 2] * (F @ wp.cross(gA, gB))
+            blk += wp.outer(UG[ia], FG[ib]) + wp.outer(VG[ia], QG[ib])
+        blk += identity_part * wp.identity(n=3, dtype=wp.float64) - wp.skew(axial)
         add_block_pair(values, element_blocks, e, a, b, blk)
 
 
