@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -60,7 +61,7 @@ def cpu_cores() -> int:
 
 _POOL: ThreadPoolExecutor | None = None
 _LOADED: set = set()  # launch signatures whose module is loaded (see run_cpu_chunks)
-_RECORDING: "HostGraph | None" = None  # the HostGraph that launch and launch_rows add to (see HostGraph.capture)
+_RECORDING = threading.local()  # .graph: the HostGraph this thread's launch and launch_rows add to (HostGraph.capture)
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -111,15 +112,14 @@ class HostGraph:
     @staticmethod
     def capture(fn) -> "HostGraph":
         """Run fn() once, recording its launches; returns the graph."""
-        global _RECORDING
-        if _RECORDING is not None:
+        if _recording() is not None:
             raise RuntimeError("HostGraph.capture does not nest")
         graph = HostGraph()
-        _RECORDING = graph
+        _RECORDING.graph = graph
         try:
             fn()
         finally:
-            _RECORDING = None
+            _RECORDING.graph = None
         return graph
 
     def replay(self) -> None:
@@ -134,14 +134,19 @@ def _run_recorded(cmd) -> None:
     cmd.launch()
 
 
+def _recording() -> "HostGraph | None":
+    return getattr(_RECORDING, "graph", None)
+
+
 def launch(kernel, dim: int, inputs: list, outputs: list, device, **kwargs) -> None:
     """wp.launch, recorded into the HostGraph being captured, if any (CPU only)."""
-    if _RECORDING is None or wp.get_device(device).is_cuda:
+    graph = _recording()
+    if graph is None or wp.get_device(device).is_cuda:
         wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, **kwargs)
         return
     cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, record_cmd=True, **kwargs)
     cmd.launch()
-    _RECORDING.groups.append([cmd])
+    graph.groups.append([cmd])
 
 
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
@@ -162,10 +167,11 @@ def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows
         return
     signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
     chunks = cpu_chunks(rows, min_rows)
-    if _RECORDING is None:
+    graph = _recording()
+    if graph is None:
         run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
                        chunks)
         return
     cmds = [wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device, record_cmd=True) for c in chunks]
     run_cpu_chunks(signature, lambda k: cmds[k].launch(), list(range(len(cmds))))
-    _RECORDING.groups.append(cmds)
+    graph.groups.append(cmds)
