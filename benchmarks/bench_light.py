@@ -66,7 +66,7 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
         "light ms/step (2 src)": f"{1e3 * step_s:.2f}",
         "node rays/s": f"{rays / step_s:.3g}",
         "refit ms": f"{1e3 * refit_s:.3f}",
-        "hexes + casts per ray (mean/max) | sweeps": f"{steps.mean():.1f}/{steps.max()}" if marched else f"{steps[0]} sweeps",
+        "hexes + casts per ray (mean/max) or sweeps": f"{steps.mean():.1f}/{steps.max()}" if marched else f"{steps[0]} sweeps",
         "casts per ray": f"{casts:.2f}",
     }
 
