@@ -440,7 +440,7 @@ def galerkin_rows(
     w_iI A_ij w_jJ into (I, J) for every parent J >= I of j. Each thread writes only its own row:
     no atomics, the same sums on every run, and the CPU can split the rows between threads. The
     product is symmetric: mirror_lower_blocks fills the lower triangle after it, for half the
-    arithmetic (the peers' post on the CPU: 29 -> 16 ms per refresh).
+    arithmetic (the peers' post, first coarse level, one CPU thread: 29 -> 21 ms).
 
     P_iI = w_iI diag(free_i * free_I): constrained components of either level are cut, as in the
     multigrid's prolongation. The coarse pattern (the coarse voxel mesh's node adjacency) holds

@@ -21,7 +21,7 @@ wp.set_module_options({"max_unroll": 1})
 mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
 mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
 mat83d = wp.types.matrix(shape=(8, 3), dtype=wp.float64)  # row a: a vector of node a
-mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: the weights of Gauss point g
+mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: a Gauss point's scalars
 
 
 @wp.kernel(enable_backward=False)
@@ -36,8 +36,8 @@ def element_stiffness_per_element(
     """Add all 64 stiffness blocks of element e = elements[tid] (uN/um) to the block values, as
     element_stiffness does (threads share no node when `elements` is one of Model.element_groups).
 
-    hex8.gauss_point_block_images per (pair, Gauss point), with what depends on one node only
-    formed once per (Gauss point, node) instead of once per pair: the left factors
+    The sum over the Gauss points of hex8.gauss_point_block_images, reordered: what depends on
+    one node only is formed once per (Gauss point, node) instead of once per pair: the left factors
     u = 4 psi_11 p + 2 psi_1J q, v = 2 psi_1J p + psi_JJ q of its two outer products, n.G, and
     the Gauss point's weights; the identity and skew terms are summed over the Gauss points as a
     scalar and an axial vector and formed once per pair, and the mean dilatation's rank-one

@@ -100,7 +100,8 @@ class HostGraph:
     host reads, no allocation, the same arrays every time), recorded once as ``wp.Launch`` objects
     and replayed. A Warp launch from Python packs its arguments each time (~20-35 us with a dozen
     arguments, plus launch_rows' chunking); a replayed one costs ~4 us. The PCG iteration of one
-    post on the CPU is ~50 launches of 0.05-1 ms each, so this is ~10 % of its time.
+    post on the CPU is ~50 launches of 0.05-1 ms each: replaying it took the peers' post from
+    1.38-1.42 to 1.08-1.12 s on 2 cores (session 9).
 
     Only launches made through :func:`launch` and :func:`launch_rows` are recorded: a function
     captured here must launch through them alone (a direct ``wp.launch`` would run once, at
