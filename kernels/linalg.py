@@ -15,7 +15,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import ONE, ZERO, overload_block_types
+from .common import HALF, ONE, ZERO, overload_block_types
 
 
 @wp.func
@@ -496,14 +496,19 @@ def mirror_lower_blocks(
     values: wp.array(dtype=Any),
 ):
     """Blocks (I, J), J < I, of row I = first + tid set to the transpose of (J, I) (block index
-    transpose_index[k]), which lies in the upper triangle: a symmetric operator from its upper
-    half, exactly symmetric. Rows write only their lower blocks and read only upper ones."""
+    transpose_index[k]), which lies in the upper triangle, and the diagonal block (I, I) to its
+    symmetric part: a symmetric operator from its upper half, exactly symmetric. Rows write only
+    their lower and diagonal blocks and read only upper ones and their own diagonal."""
     I = first + wp.tid()
     n = row_length.shape[0]
     for slot in range(row_length[I]):
         k = slot * n + I
-        if columns[k] < I:
+        J = columns[k]
+        if J < I:
             values[k] = wp.transpose(values[transpose_index[k]])
+        elif J == I:
+            d = wp.mat33d(values[k])
+            values[k] = type(values[0])(HALF * (d + wp.transpose(d)))
 
 
 overload_block_types(mirror_lower_blocks, "values")

@@ -495,6 +495,13 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     scale = np.abs(expected).max()
     assert np.abs(got - expected).max() < 1e-12 * scale
     assert np.abs(before - coarse.values.numpy()).max() > 1e-3 * scale  # the stiffness did change
+    # The block route forms each coarse operator's upper triangle and mirrors it: exactly symmetric.
+    for k in range(1 if galerkin == "blocks" else 2, len(mg.levels)):
+        lv = mg.levels[k]
+        n = lv.model.node_count
+        dense = _dense_bsr(lv.row_length.numpy(), lv.columns.numpy(), lv.values.numpy(), n)
+        assert np.abs(dense).max() > 0
+        np.testing.assert_array_equal(dense, dense.T)
     # The V-cycle's transfers are P^T (a gather per coarse node) and P, constrained components masked.
     rng = np.random.default_rng(3)
     r = rng.standard_normal((N, 3)) * free_f.reshape(N, 3)
