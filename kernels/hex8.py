@@ -84,6 +84,7 @@ def interpolate(values: vec8d, xi: wp.vec3d) -> wp.float64:
 
 @wp.kernel(enable_backward=False)
 def element_energy_gradient(
+    elements: wp.array(dtype=wp.int32),
     rest: wp.array(dtype=wp.vec3d),
     pos: wp.array(dtype=wp.vec3d),
     hexes: wp.array2d(dtype=wp.int32),
@@ -95,12 +96,14 @@ def element_energy_gradient(
     gradient: wp.array(dtype=wp.vec3d),
     invalid: wp.array(dtype=wp.int32),
 ):
-    """Element energy (pJ) into energy[e]; if with_gradient, add dPi_e/dx (uN) into gradient.
+    """Element energy (pJ) into energy[e] for e = elements[tid]; if with_gradient, add dPi_e/dx
+    (uN) into gradient (CPU threads may share a launch's gradient when `elements` is one of
+    Model.element_groups, whose elements share no node).
 
     An element that is inverted (J <= 0 at a Gauss point or corner), or beyond the Gent limit,
     gets energy 0 and increments invalid[0]: the caller must reject that configuration.
     """
-    e = wp.tid()
+    e = elements[wp.tid()]
     X = load_nodes(rest, hexes, e)
     x = load_nodes(pos, hexes, e)
     nt = load_scalars(trans, hexes, e)

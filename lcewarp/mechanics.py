@@ -46,6 +46,13 @@ class EquilibriumError(RuntimeError):
         self.report = report
 
 
+# Elements from which the CPU's energy gradient runs by element groups from threads: below, the
+# 16 launches and 8 thread hand-offs cost more than they save (one post, 5,000 hexes: 4.8 ms on
+# one launch, 8.6 ms by groups; 400 posts at 6 um, 250,000 hexes: 210 -> 131 ms on 2 cores).
+THREADED_GRADIENT_ELEMENTS = 50_000
+GRADIENT_CHUNK = 2048  # elements of a group per thread, at least
+
+
 @dataclass
 class SolverOptions:
     """rtol: relative force residual (|P g| / |P g_load|); max_newton: Newton iteration cap;
@@ -178,13 +185,22 @@ class EquilibriumSolver:
         if with_grad:
             grad.zero_()
         self.invalid.zero_()
-        wp.launch(
-            hex8.element_energy_gradient,
-            dim=m.element_count,
-            inputs=[m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, with_grad],
-            outputs=[self.element_energy, grad, self.invalid],
-            device=m.device,
-        )
+        args = [m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, with_grad]
+        outputs = [self.element_energy, grad, self.invalid]
+
+        if wp.get_device(m.device).is_cuda or m.element_count < THREADED_GRADIENT_ELEMENTS:
+            wp.launch(hex8.element_energy_gradient, dim=m.element_count, inputs=[m.elements] + args, outputs=outputs,
+                      device=m.device)
+        else:
+            # By the element groups that share no node, each split between the cores: the sums
+            # come in the same order whatever the number of threads.
+            def elements(group, chunk):
+                wp.launch(hex8.element_energy_gradient, dim=chunk[1], inputs=[group[chunk[0]:chunk[0] + chunk[1]]] + args,
+                          outputs=outputs, device=m.device)
+
+            for group in m.element_groups:
+                run_cpu_chunks((hex8.element_energy_gradient,), lambda chunk, group=group: elements(group, chunk),
+                               cpu_chunks(len(group), GRADIENT_CHUNK))
         energy = wp.utils.array_sum(self.element_energy)
         if m.external_force is not None:
             wp.launch(

@@ -65,7 +65,8 @@ class Model:
             self.triangle_element = wp.array(triangle_element, dtype=wp.int32)
             self.triangle_structure = wp.array(mesh.structure_of_element[triangle_element], dtype=wp.int32)
             self.structure_of_node = wp.array(mesh.structure_of_node, dtype=wp.int32)
-            # CPU only: element groups without shared nodes, whose stiffness threads can assemble at once.
+            self.elements = wp.array(np.arange(mesh.element_count, dtype=np.int32))  # for kernels over an element list
+            # CPU only: element groups without shared nodes, whose launches threads can run at once.
             self.element_groups = ([wp.array(g, dtype=wp.int32) for g in element_colors(mesh)]
                                    if self.device == "cpu" else None)
         self.material_params = self.material.kernel_params()

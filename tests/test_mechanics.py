@@ -599,6 +599,35 @@ def test_cpu_row_kernels_split_between_threads_give_the_same_solve(monkeypatch):
     assert results[0][1:] == results[1][1:]
 
 
+def test_cpu_energy_gradient_by_element_groups_from_threads(monkeypatch, rng):
+    """Large meshes on the CPU take the energy gradient by the element groups that share no node,
+    each split between threads: the same energy and gradient bits on 1 and 3 threads, and the
+    one-launch gradient to round-off (the sums only come in another order)."""
+    import lcewarp.device as device
+    import lcewarp.mechanics as mechanics
+
+    model = post_model("cpu", 12.0, 96.0, 3.0, theta=0.6)
+    X = model.mesh.rest_positions
+    state = State(model, trans_fraction=rng.uniform(0.3, 1.0, model.node_count))
+    state.positions.assign(X + 0.3 * rng.standard_normal(X.shape) * ~model.mesh.clamped[:, None])
+    results = {}
+    for name, threshold, cores in (("one launch", 10**9, 1), ("groups, 1 thread", 0, 1), ("groups, 3 threads", 0, 3)):
+        monkeypatch.setattr(mechanics, "THREADED_GRADIENT_ELEMENTS", threshold)
+        monkeypatch.setattr(mechanics, "GRADIENT_CHUNK", 16)
+        monkeypatch.setattr(device, "cpu_cores", lambda c=cores: c)
+        solver = EquilibriumSolver(model, SolverOptions())
+        energy, valid = solver.energy_gradient(state.positions, state.trans_fraction, solver.gradient)
+        assert valid
+        results[name] = (energy, solver.gradient.numpy().copy())
+    assert min(len(g) for g in model.element_groups) >= 3 * 16 and len(model.element_groups) == 8  # 3 chunks each
+    one, serial, threaded = results["one launch"], results["groups, 1 thread"], results["groups, 3 threads"]
+    assert serial[0] == threaded[0]
+    np.testing.assert_array_equal(serial[1], threaded[1])
+    scale = np.abs(one[1]).max()
+    assert scale > 0 and np.abs(serial[1] - one[1]).max() < 1e-12 * scale
+    assert serial[0] == pytest.approx(one[0], rel=1e-13)
+
+
 @pytest.mark.parametrize("preconditioner, cores", [("multigrid", 1), ("multigrid", 3), ("jacobi", 1)])
 def test_cpu_pcg_replayed_from_its_recorded_launches_is_the_direct_pcg(monkeypatch, preconditioner, cores):
     """On the CPU the PCG iteration is recorded once (lcewarp.device.HostGraph) and replayed: the
