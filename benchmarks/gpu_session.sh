@@ -23,8 +23,8 @@
 #   bash benchmarks/gpu_session.sh tiny OUT          # bench_light 400 (run's scene, both marches), CUDA surface-march tests, ~2.5 min
 #   bash benchmarks/gpu_session.sh second OUT        # bench_arrays 400 with the march and the surface march, CUDA light tests
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
-# Through the device tool (warp in two parts, ../shared/tools/device/prepare.sh; peers' wheels and
-# scripts copied into .device/peers): call 1 carries .device/part1, .device/boot and .device/peers,
+# Through the device tool (warp in two parts, the kernel cache and the peers' wheels and scripts,
+# all built by `bash benchmarks/prepare_device.sh /work/venv/bin/python`): call 1 carries .device/part1, .device/boot and .device/peers,
 #   source .device/boot/install.sh; cp -r .device/peers $HOME/peers
 # and within 30 s call 2 carries .device/part2, .device/boot and .device/kcache (first
 #   python benchmarks/prebuild_cuda.py: this checkout's kernels compiled for sm_90 here),
