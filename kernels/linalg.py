@@ -322,20 +322,21 @@ def dense_block_solve(
     node_start: wp.array(dtype=wp.int32),
     node_count: wp.array(dtype=wp.int32),
     structure_of_dof: wp.array(dtype=wp.int32),
+    first: int,
     e: wp.array(dtype=wp.vec3d),
 ):
-    """Coarsest level: e = A_s^-1 r per structure s (dense inverses, one thread per coarse node)."""
-    i = wp.tid()
+    """Coarsest level: e = A_s^-1 r per structure s (dense inverses, one thread per coarse node
+    i = first + tid)."""
+    i = first + wp.tid()
     s = structure_of_dof[i]
     n0 = node_start[s]
-    m = 3 * node_count[s]
     row = 3 * (i - n0)
     out = wp.vec3d()
-    for j in range(m):
-        rj = r[n0 + j // 3][j % 3]
-        out[0] += inverses[s, row, j] * rj
-        out[1] += inverses[s, row + 1, j] * rj
-        out[2] += inverses[s, row + 2, j] * rj
+    for k in range(node_count[s]):
+        rk = r[n0 + k]
+        for c in range(3):
+            j = 3 * k + c
+            out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
     e[i] = out
 
 

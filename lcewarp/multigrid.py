@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from lcewarp.device import launch, launch_rows
+from lcewarp.device import launch_rows
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
 from lcewarp.kernels import coarsening, linalg
 from lcewarp.topology import stored_blocks
@@ -389,8 +389,9 @@ class MultigridPreconditioner:
         m = lv.model
         n, dev = m.node_count, m.device
         if k == len(self.levels) - 1:
-            launch(linalg.dense_block_solve, n, [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node], [e],
-                   dev)
+            # A row costs 3 x 3 n_s products (~25x a fine row's): worth a thread from 1,024 rows on.
+            launch_rows(linalg.dense_block_solve, n, [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
+                        [e], dev, min_rows=1024)
             return
         self._smooth(k, rhs, e, from_zero=True)
         launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev)
