@@ -150,6 +150,19 @@ def launch(kernel, dim: int, inputs: list, outputs: list, device, **kwargs) -> N
     graph.groups.append([cmd])
 
 
+def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, device, min_chunk: int) -> None:
+    """Launch a kernel whose first input is a list of elements once per group of Model.element_groups
+    (CPU: elements that share no node), each group split between the cores from threads: the
+    threads' adds into node arrays never meet, and every node receives its elements' terms in the
+    same order whatever the number of threads."""
+    signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
+    for group in groups:
+        run_cpu_chunks(signature,
+                       lambda c, group=group: wp.launch(kernel, dim=c[1], inputs=[group[c[0]:c[0] + c[1]]] + inputs, outputs=outputs,
+                                                        device=device),
+                       cpu_chunks(len(group), min_chunk))
+
+
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
 MIN_ROWS_PER_THREAD = 16384
 

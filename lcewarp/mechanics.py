@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from lcewarp.device import HostGraph, cpu_chunks, launch, launch_rows, run_cpu_chunks
+from lcewarp.device import HostGraph, launch, launch_element_groups, launch_rows
 from lcewarp.kernels import hex8, linalg, stiffness_cpu
 
 
@@ -192,15 +192,7 @@ class EquilibriumSolver:
             wp.launch(hex8.element_energy_gradient, dim=m.element_count, inputs=[m.elements] + args, outputs=outputs,
                       device=m.device)
         else:
-            # By the element groups that share no node, each split between the cores: the sums
-            # come in the same order whatever the number of threads.
-            def elements(group, chunk):
-                wp.launch(hex8.element_energy_gradient, dim=chunk[1], inputs=[group[chunk[0]:chunk[0] + chunk[1]]] + args,
-                          outputs=outputs, device=m.device)
-
-            for group in m.element_groups:
-                run_cpu_chunks((hex8.element_energy_gradient,), lambda chunk, group=group: elements(group, chunk),
-                               cpu_chunks(len(group), GRADIENT_CHUNK))
+            launch_element_groups(hex8.element_energy_gradient, m.element_groups, args, outputs, m.device, GRADIENT_CHUNK)
         energy = wp.utils.array_sum(self.element_energy)
         if m.external_force is not None:
             wp.launch(
@@ -232,15 +224,8 @@ class EquilibriumSolver:
         # instead of once per block (1.6x faster on one post), and one launch per core from threads
         # by groups of elements that share no node, whose blocks are distinct, so that the threads'
         # adds never meet.
-        def blocks(group, chunk):
-            first, count = chunk
-            wp.launch(stiffness_cpu.element_stiffness_per_element, dim=count,
-                      inputs=[group[first:first + count], m.director, self.material_params, self.gauss_terms, m.element_blocks],
-                      outputs=[self.values], device=m.device)
-
-        for group in m.element_groups:
-            run_cpu_chunks((stiffness_cpu.element_stiffness_per_element, self.values.dtype),
-                           lambda chunk, group=group: blocks(group, chunk), cpu_chunks(len(group), 64))
+        launch_element_groups(stiffness_cpu.element_stiffness_per_element, m.element_groups,
+                              [m.director, self.material_params, self.gauss_terms, m.element_blocks], [self.values], m.device, 64)
 
     def assemble_hessian(self, positions, trans_fraction) -> None:
         """Stiffness blocks at ``positions`` into ``self.values``, the multigrid's coarse operators
@@ -410,10 +395,10 @@ class EquilibriumSolver:
             wp.capture_while(self.counters, self._pcg_iteration)
             return
         running = self.counters.numpy()  # a view of the device array on the CPU
+        graph = self._host_graphs.get(host_key)
         while running[0]:
-            graph = self._host_graphs.get(host_key)
             if graph is None:
-                self._host_graphs[host_key] = HostGraph.capture(self._pcg_iteration)
+                graph = self._host_graphs[host_key] = HostGraph.capture(self._pcg_iteration)
             else:
                 graph.replay()
 
