@@ -48,7 +48,7 @@ def array_scene(posts: int, a) -> dict:
         "simulation": {"name": f"bench-{posts}", "duration": (a.warmup + 2 * a.steps + 1) * a.dt, "dt": a.dt,
                        "voxel": a.voxel, "coupling": a.coupling, "rtol": a.rtol,
                        "stiffness_precision": a.stiffness_precision,
-                       "light_transport": getattr(a, "light_transport", "march")},
+                       "light_transport": a.light_transport},
         "structures": [{"type": "array", "layout": "square", "rows": rows, "cols": cols, "spacing": a.spacing,
                         "post": {"shape": "circle", "size": a.size, "height": a.height}}],
         "lights": [{"direction": [1.0, 0.0, 0.0], "intensity": a.intensity, "lamp_pair": True, "half_angle": 1.0}],

@@ -38,10 +38,10 @@ def main():
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
     opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=1.0, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
-                                 size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64")
+                                 size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64",
+                                 light_transport=a.transport)
     scene = array_scene(a.posts, opts)
     scene["lights"][0]["direction"] = list(a.direction)
-    scene["simulation"]["light_transport"] = a.transport
     s = build(load_scene(scene), device)
     sim, light = s.simulation, s.simulation.light
     state = State(s.model)
