@@ -77,7 +77,6 @@ def test_hard_case_is_stable_converged_and_resolved_in_time(name):
     assert gap < 2.0 or log.step_warnings, f"dt = {dt} s: tip differs from dt/4 by {gap:.2f} um without a warning"
 
 
-
 def test_surface_march_follows_the_march_through_the_dense_array():
     """The dense array's posts shade each other under oblique light while shadow edges sweep over
     them: with the surface march (interpolated light at each post's surface) the run stays stable
@@ -87,6 +86,7 @@ def test_surface_march_follows_the_march_through_the_dense_array():
     assert surface.complete and surface.log.min_jacobian > 0.0 and np.all(np.isfinite(surface.tip))
     assert np.linalg.norm(runs["march"].tip - runs["march"].tip[0], axis=-1).max() > 1.0
     assert np.linalg.norm(surface.tip - runs["march"].tip, axis=-1).max() < 0.02
+
 
 def test_light_from_below_is_rejected_before_any_work():
     with pytest.raises(SceneError, match=r"lights\[0\].*below the substrate"):

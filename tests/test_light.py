@@ -210,8 +210,8 @@ def test_skipping_its_own_bounds_changes_only_the_cost_of_a_ray(device, inner):
         if not skip:
             light.structure_isolated.zero_()
         depth, steps, casts = (wp.zeros(n, dtype=t, device=device) for t in (wp.float64, wp.int32, wp.int32))
-        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0], outputs=[depth, steps, casts, light.outside_ready, light.outside_depth],
-                  device=device)
+        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0],
+                  outputs=[depth, steps, casts] + light.march_outputs(0)[3:], device=device)
         runs[skip] = depth.numpy(), casts.numpy()
     X = model.mesh.rest_positions
     probe = (model.mesh.structure_of_node == 0) & np.isclose(X[:, 0], 9.0) & (X[:, 2] >= 6.0) & (X[:, 2] <= 12.0)
@@ -545,6 +545,7 @@ def test_surface_march_gives_shadowed_circular_posts_their_light_without_bias(de
     assert shadowed.sum() >= 3
     np.testing.assert_allclose(mean["surface_march"], mean["march"], rtol=0.01)
 
+
 def test_surface_march_converges_to_the_march_under_refinement():
     """Oblique light through a post onto the one behind it: the light arriving at the back post,
     interpolated on its faces, blurs the front post's shadow edge over one face. The blurred band
@@ -664,7 +665,7 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
     threaded = light.optical_depth[0].numpy().copy()
     single = wp.zeros(model.node_count, dtype=wp.float64, device="cpu")
     wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0) + [0],
-              outputs=[single, light.path_steps, light.bvh_queries, light.outside_ready, light.outside_depth], device="cpu")
+              outputs=[single] + light.march_outputs(0)[1:], device="cpu")
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
 
