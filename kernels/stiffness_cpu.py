@@ -12,7 +12,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ZERO, gauss_point, overload_block_types, shape_grad_ref
+from .common import HALF, ZERO, gauss_point, mat83d, overload_block_types, shape_grad_ref
 from .hex8 import GaussPointTerms, add_block_pair, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 
@@ -20,7 +20,6 @@ wp.set_module_options({"max_unroll": 1})
 
 mat643d = wp.types.matrix(shape=(64, 3), dtype=wp.float64)  # row 8 g + a: a vector of node a at Gauss point g
 mat243d = wp.types.matrix(shape=(24, 3), dtype=wp.float64)  # rows 3 g .. 3 g + 2: F at Gauss point g
-mat83d = wp.types.matrix(shape=(8, 3), dtype=wp.float64)  # row a: a vector of node a
 mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: a Gauss point's scalars
 
 
