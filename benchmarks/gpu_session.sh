@@ -22,6 +22,10 @@
 #   bash benchmarks/gpu_session.sh short OUT PEERS   # bench_light 400 (both marches) and the peers on one card, ~6 min
 #   bash benchmarks/gpu_session.sh tiny OUT          # bench_light 400 (run's scene, both marches), CUDA surface-march tests, ~2.5 min
 #   bash benchmarks/gpu_session.sh second OUT        # bench_arrays 400 with the march and the surface march, CUDA light tests
+#   bash benchmarks/gpu_session.sh open1 OUT PEERS   # issues 3 and 7 open items, call 1 of 2 (~8 min): tiny, the peers on one card,
+#                                                    # the warm solve's kernels, the light's roofline
+#   bash benchmarks/gpu_session.sh open2 OUT         # call 2 of 2 (~9 min): the CUDA mechanics tests, light in the run with the
+#                                                    # surface march, the 16-post string study on CUDA
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 # Through the device tool (warp in two parts, the kernel cache and the peers' wheels and scripts,
 # all built by `bash benchmarks/prepare_device.sh /work/venv/bin/python`): call 1 carries .device/part1, .device/boot and .device/peers,
@@ -163,6 +167,26 @@ second)
     T=150 run python3 benchmarks/bench_arrays.py --device cuda --posts 400 --steps 2 --warmup 2 --rtol 1e-4 --light-transport $t
   done
   T=150 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
+  ;;
+open1)
+  # What issues 3 and 7 still lack, in the order most wanted (a call cut short keeps what ran).
+  light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
+  T=100 run python3 benchmarks/bench_light.py $light --transports surface_march,march --light-cutoffs 1e-11,1e-5
+  T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda and surface"
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  if ls "$3"/*.whl >/dev/null 2>&1; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
+  fi
+  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=90 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
+  T=90 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=60 run python3 benchmarks/light_profile.py --device cuda --posts 400 --repeats 5 --constructors none
+  ;;
+open2)
+  T=120 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py tests/test_light.py -k "cuda and not surface"
+  T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
+  T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
+    --knobs voxel,dt,coupling,preconditioner,precision --out "$out/study16"
   ;;
 peersnow)
   bash "$0" peers "$out" "$3"
