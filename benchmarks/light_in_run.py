@@ -4,7 +4,8 @@
 
 bench_arrays times the light stage of whole steps; this shows each step's light update alone
 (synchronized, best of 3) and the march's hexes per ray, to see how the deformed shape and the
-bleaching change its cost.
+bleaching change its cost. On CUDA each step also lists its kernels in launch order (CUDA activity
+time: the surface march's two stages per light) and each light's steps per ray.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main():
     p.add_argument("--steps", type=int, default=3)
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
     p.add_argument("--transport", default="march", help="simulation.light_transport (march, surface_march, recursion)")
+    p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
@@ -42,6 +44,8 @@ def main():
                                  light_transport=a.transport)
     scene = array_scene(a.posts, opts)
     scene["lights"][0]["direction"] = list(a.direction)
+    if a.light_cutoff is not None:
+        scene["simulation"]["light_cutoff"] = a.light_cutoff
     s = build(load_scene(scene), device)
     sim, light = s.simulation, s.simulation.light
     state = State(s.model)
@@ -73,6 +77,18 @@ def main():
             sub = steps[mask]
             print(f"    {name:14s}: {mask.sum():8d} nodes, steps mean {sub.mean():6.1f} max {sub.max():5d}, "
                   f"over 200: {(sub > 200).sum()}", flush=True)
+        if wp.get_device(device).is_cuda:
+            light.invalidate()
+            with wp.ScopedTimer("light", cuda_filter=wp.TIMING_KERNEL, synchronize=True, print=False) as timer:
+                light.update(state, float(k))
+            print("    kernels (ms): " + ", ".join(f"{r.name.replace('forward kernel ', '')} {r.elapsed:.3f}"
+                                                    for r in timer.timing_results), flush=True)
+        light._prepare(state)
+        for j in range(len(light.lights)):
+            light._march(j)
+            per = light.path_steps.numpy() + light.bvh_queries.numpy()
+            print(f"    light {j}: steps per ray mean {per.mean():.2f} max {per.max()}, over 100: {(per > 100).sum()}",
+                  flush=True)
         if k < a.steps:
             sim.step(state, 1.0)
 

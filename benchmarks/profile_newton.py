@@ -6,7 +6,8 @@
 peers: the peers' post from rest (bench_peers, plain element, n = 10); warm: one 30x30x150 um
 post re-solved after a small change of its cis field (the run's typical solve). Prints, per phase,
 calls and milliseconds per solve (median of the repeats), and what is left outside the phases
-(Python, host arithmetic, launches of the Newton loop itself).
+(Python, host arithmetic, launches of the Newton loop itself). On CUDA it then prints each kernel's
+activity time in one assembly, one V-cycle and one Hessian product, launched one by one.
 """
 
 from __future__ import annotations
@@ -127,6 +128,35 @@ def main():
     rows.append({"phase": "outside the phases", "calls": "", "ms": f"{1e3 * outside:.2f}", "% of profiled": f"{100 * outside / walls[k]:.0f}"})
     print_table(f"{a.case}: {report.newton_iterations} Newton / {report.cg_iterations} PCG; unprofiled solve "
                 f"{1e3 * statistics.median(plain):.1f} ms, profiled {1e3 * walls[k]:.1f} ms ({model_line(solver)})", rows)
+    if wp.get_device(device).is_cuda:
+        kernel_table(solver, make_state(), device, a.repeats)
+
+
+def kernel_table(solver, state, device, repeats: int) -> None:
+    """CUDA activity time of each kernel of one stiffness assembly (with the multigrid refresh) and
+    of one preconditioner application, launched one by one (median over repeats)."""
+    r = wp.clone(solver.gradient)
+    z = wp.zeros_like(r)
+    parts = {"assemble_hessian": lambda: solver.assemble_hessian(state.positions, state.trans_fraction),
+             "preconditioner (one V-cycle)": lambda: solver._precondition(r, z),
+             "hessian_product": lambda: solver.hessian_product(r, z)}
+    for part, fn in parts.items():
+        fn()
+        per_kernel, walls = defaultdict(list), []
+        for _ in range(repeats):
+            with wp.ScopedTimer(part, cuda_filter=wp.TIMING_ALL, synchronize=True, print=False) as t:
+                fn()
+            walls.append(t.elapsed)
+            totals = defaultdict(lambda: [0, 0.0])
+            for res in t.timing_results:
+                totals[res.name][0] += 1
+                totals[res.name][1] += res.elapsed
+            for name, v in totals.items():
+                per_kernel[name].append(v)
+        rows = [{"kernel": name[:60], "launches": v[0][0], "ms": f"{statistics.median(x[1] for x in v):.4f}"}
+                for name, v in sorted(per_kernel.items(), key=lambda kv: -statistics.median(x[1] for x in kv[1]))]
+        busy = sum(float(r["ms"]) for r in rows)
+        print_table(f"{part}: wall {statistics.median(walls):.3f} ms, GPU activity {busy:.3f} ms", rows)
 
 
 def model_line(solver) -> str:

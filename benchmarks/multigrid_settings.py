@@ -1,0 +1,74 @@
+"""The multigrid's settings on the peers' post (bench_peers, n = 10, plain element): smoothing
+degrees, coarsest size and stiffness storage against PCG iterations and solve time.
+
+    python benchmarks/multigrid_settings.py --device cuda
+
+One post is small for a GPU: every kernel of a V-cycle is short, so the number of launches, not
+the arithmetic, sets an iteration's time; this shows which settings trade iterations for launches
+well there. Each row: median of --repeats solves from rest after a warm-up solve.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+import warp as wp  # noqa: E402
+from common import device_line, print_table, setup  # noqa: E402
+from profile_newton import peers_case  # noqa: E402
+
+from lcewarp import multigrid  # noqa: E402
+from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
+from lcewarp.state import State  # noqa: E402
+
+SETTINGS = [  # (sweeps, coarse_sweeps, max_coarse_nodes, stiffness precision)
+    (3, 6, 120, "float64"), (3, 3, 120, "float64"), (2, 4, 120, "float64"), (2, 2, 120, "float64"),
+    (3, 6, 300, "float64"), (3, 6, 1000, "float64"), (3, 3, 1000, "float64"), (3, 6, 120, "float32"),
+]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="auto")
+    p.add_argument("--repeats", type=int, default=3)
+    a = p.parse_args()
+    device = setup(a.device)
+    print(device_line(device))
+    base, _ = peers_case(device)
+    model = base.model
+    top = np.isclose(model.mesh.rest_positions[:, 2], model.mesh.rest_positions[:, 2].max())
+    init = multigrid.MultigridPreconditioner.__init__
+    rows = []
+    for sweeps, coarse_sweeps, max_coarse, precision in SETTINGS:
+        def patched(self, solver, *args, **kwargs):
+            init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
+        multigrid.MultigridPreconditioner.__init__ = patched
+        try:
+            solver = EquilibriumSolver(model, SolverOptions(stiffness_precision=precision))
+            times = []
+            for k in range(a.repeats + 1):
+                state = State(model)
+                wp.synchronize_device(device)
+                t0 = time.perf_counter()
+                report = solver.solve(state)
+                wp.synchronize_device(device)
+                if k:
+                    times.append(time.perf_counter() - t0)
+            levels = solver.multigrid.level_sizes
+        finally:
+            multigrid.MultigridPreconditioner.__init__ = init
+        rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
+                     "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
+                     "solve ms": f"{1e3 * statistics.median(times):.1f}",
+                     "tip ux um": f"{state.displacement(model)[top].mean(axis=0)[0]:.4f}"})
+    print_table("multigrid settings, the peers' post (n = 10, plain element), Newton from rest to 1e-6", rows)
+
+
+if __name__ == "__main__":
+    main()
