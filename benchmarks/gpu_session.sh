@@ -51,6 +51,12 @@ showcase_run() {
   T=120 run python3 benchmarks/showcase_pictures.py "$HOME/$dir" "$out"
 }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$log"
+# The carried kernel cache (benchmarks/prebuild_cuda.py, or the last session's), into Warp's cache
+# directory, so that this machine compiles only what changed since.
+cache=$(python3 -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null | tail -1)
+if [ -f .device/kcache/kcache.tar.gz ] && [ -n "$cache" ]; then
+  mkdir -p "$cache" && tar -C "$cache" -xzf .device/kcache/kcache.tar.gz && echo "kernel cache restored: $(ls "$cache" | wc -l) entries"
+fi
 case $stage in
 mechanics)
   T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 100 --preconditioners multigrid --precisions float64,float32
@@ -216,5 +222,4 @@ study16)
   ;;
 esac
 # The kernel cache, so that the next fresh machine can skip compiling (carry it back in .device/kcache).
-cache=$(python3 -c "import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null | tail -1)
-[ -d "$cache" ] && tar -C "$cache" -czf "$out/kcache.tar.gz" . && ls -l "$out/kcache.tar.gz"
+[ -n "$cache" ] && [ -d "$cache" ] && tar -C "$cache" -czf "$out/kcache.tar.gz" . && ls -l "$out/kcache.tar.gz"
