@@ -26,8 +26,9 @@
 #                                                    # the warm solve's kernels, the light's roofline
 #   bash benchmarks/gpu_session.sh open2 OUT         # call 2 of 2 (~9 min): the CUDA mechanics tests, light in the run with the
 #                                                    # surface march, the 16-post string study on CUDA
-#   bash benchmarks/gpu_session.sh onepost OUT       # the one-post GPU solve kernel by kernel, its multigrid settings, and the
-#                                                    # 400-post light in a run (surface march) by kernel and light, ~5 min
+#   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
+#                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
+#                                                    # run (surface march) by kernel and light, ~6 min
 # Each writes its tables to OUT/<stage>.txt and the kernel cache to OUT/kcache.tar.gz.
 # Through the device tool (warp in two parts, the kernel cache and the peers' wheels and scripts,
 # all built by `bash benchmarks/prepare_device.sh /work/venv/bin/python`): call 1 carries .device/part1, .device/boot and .device/peers,
@@ -197,13 +198,16 @@ open2)
     --knobs voxel,dt,coupling,preconditioner,precision --out "$out/study16"
   ;;
 onepost)
-  T=60 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
-  T=60 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
+  T=40 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  T=50 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
+  T=50 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --no-lanes
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=90 run python3 benchmarks/multigrid_settings.py --device cuda --repeats 3
   for cutoff in 1e-11 1e-5; do
-    T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff $cutoff
+    T=70 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff $cutoff
   done
-  T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
+  T=50 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march --light-cutoffs 1e-6
   ;;
 peersnow)

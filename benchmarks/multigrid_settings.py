@@ -1,5 +1,6 @@
 """The multigrid's settings on the peers' post (bench_peers, n = 10, plain element): smoothing
-degrees, coarsest size and stiffness storage against PCG iterations and solve time.
+degrees, coarsest size, stiffness storage and (CUDA) a block row per warp against PCG iterations
+and solve time.
 
     python benchmarks/multigrid_settings.py --device cuda
 
@@ -23,13 +24,14 @@ import warp as wp  # noqa: E402
 from common import device_line, print_table, setup  # noqa: E402
 from profile_newton import peers_case  # noqa: E402
 
+from lcewarp import device as lcewarp_device  # noqa: E402
 from lcewarp import multigrid  # noqa: E402
 from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
-SETTINGS = [  # (sweeps, coarse_sweeps, max_coarse_nodes, stiffness precision)
-    (3, 6, 120, "float64"), (3, 3, 120, "float64"), (2, 4, 120, "float64"), (2, 2, 120, "float64"),
-    (3, 6, 300, "float64"), (3, 6, 1000, "float64"), (3, 3, 1000, "float64"), (3, 6, 120, "float32"),
+SETTINGS = [  # (sweeps, coarse_sweeps, max_coarse_nodes, stiffness precision, CUDA row lanes)
+    (3, 6, 120, "float64", False), (3, 6, 120, "float64", True), (3, 3, 120, "float64", True), (2, 4, 120, "float64", True),
+    (2, 2, 120, "float64", True), (3, 6, 300, "float64", True), (3, 6, 120, "float32", True),
 ]
 
 
@@ -45,7 +47,9 @@ def main():
     top = np.isclose(model.mesh.rest_positions[:, 2], model.mesh.rest_positions[:, 2].max())
     init = multigrid.MultigridPreconditioner.__init__
     rows = []
-    for sweeps, coarse_sweeps, max_coarse, precision in SETTINGS:
+    lanes_max_rows = lcewarp_device.LANES_MAX_ROWS
+    for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
+        lcewarp_device.LANES_MAX_ROWS = lanes_max_rows if lanes else -1
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
         multigrid.MultigridPreconditioner.__init__ = patched
@@ -63,7 +67,9 @@ def main():
             levels = solver.multigrid.level_sizes
         finally:
             multigrid.MultigridPreconditioner.__init__ = init
+            lcewarp_device.LANES_MAX_ROWS = lanes_max_rows
         rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
+                     "row lanes": "yes" if lanes else "no",
                      "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
                      "solve ms": f"{1e3 * statistics.median(times):.1f}",
                      "tip ux um": f"{state.displacement(model)[top].mean(axis=0)[0]:.4f}"})

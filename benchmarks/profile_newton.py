@@ -95,7 +95,12 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--no-lanes", action="store_true", help="CUDA: thread-per-row kernels only (lcewarp.device.LANES_MAX_ROWS)")
     a = p.parse_args()
+    if a.no_lanes:
+        import lcewarp.device
+
+        lcewarp.device.LANES_MAX_ROWS = -1
     device = setup(a.device)
     print(device_line(device))
     solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)

@@ -47,6 +47,38 @@ def row_product(
     return s
 
 
+# CUDA kernels of small meshes run a block row on ROW_LANES threads (one warp, launched with
+# block_dim = ROW_LANES and a (rows, ROW_LANES) grid; lcewarp.device.launch_rows picks them): one
+# post's 6,171 rows fill too few threads for a thread per row, and each thread's chain of 27
+# dependent block loads then sets the kernel's time. The lanes split a row's blocks (a voxel
+# mesh's row has at most 27) and sum them with a tile reduction. The "_lanes" twins below take the
+# same inputs as their thread-per-row kernels; CPU launches never use them (a CPU block has one
+# thread).
+ROW_LANES = wp.constant(32)
+
+
+@wp.func
+def row_product_lanes(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    x: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    i: int,
+    lane: int,
+) -> wp.vec3d:
+    """row_product on the ROW_LANES threads of a block: lane l sums slots l, l + ROW_LANES, ...; every
+    lane returns the whole row's sum. All lanes of the block must call it."""
+    n = row_length.shape[0]
+    s = wp.vec3d()
+    if lane == 0:
+        s = shift[0] * x[i]
+    for slot in range(lane, row_length[i], ROW_LANES):
+        k = slot * n + i
+        s += wp.mat33d(values[k]) @ x[columns[k]]
+    return wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+
+
 @wp.kernel(enable_backward=False)
 def bsr_mv_free(
     row_length: wp.array(dtype=wp.int32),
@@ -68,6 +100,28 @@ overload_block_types(bsr_mv_free, "values")
 
 
 @wp.kernel(enable_backward=False)
+def bsr_mv_free_lanes(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    x: wp.array(dtype=wp.vec3d),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    first: int,
+    y: wp.array(dtype=wp.vec3d),
+):
+    """bsr_mv_free, a block row on ROW_LANES threads (CUDA)."""
+    k, lane = wp.tid()
+    i = first + k
+    yi = free_part(row_product_lanes(row_length, columns, values, x, shift, i, lane), fixed[i])
+    if lane == 0:
+        y[i] = yi
+
+
+overload_block_types(bsr_mv_free_lanes, "values")
+
+
+@wp.kernel(enable_backward=False)
 def residual_free(
     row_length: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
@@ -85,6 +139,29 @@ def residual_free(
 
 
 overload_block_types(residual_free, "values")
+
+
+@wp.kernel(enable_backward=False)
+def residual_free_lanes(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    rhs: wp.array(dtype=wp.vec3d),
+    e: wp.array(dtype=wp.vec3d),
+    first: int,
+    r: wp.array(dtype=wp.vec3d),
+):
+    """residual_free, a block row on ROW_LANES threads (CUDA)."""
+    k, lane = wp.tid()
+    i = first + k
+    ri = rhs[i] - free_part(row_product_lanes(row_length, columns, values, e, shift, i, lane), fixed[i])
+    if lane == 0:
+        r[i] = ri
+
+
+overload_block_types(residual_free_lanes, "values")
 
 
 @wp.kernel(enable_backward=False)
@@ -296,6 +373,27 @@ def restrict(
 
 
 @wp.kernel(enable_backward=False)
+def restrict_lanes(
+    offsets: wp.array(dtype=wp.int32),
+    fine_index: wp.array(dtype=wp.int32),
+    weights: wp.array(dtype=wp.float64),
+    fine: wp.array(dtype=wp.vec3d),
+    coarse_fixed: wp.array(dtype=wp.vec3d),
+    first: int,
+    coarse: wp.array(dtype=wp.vec3d),
+):
+    """restrict, a coarse node's fine nodes (up to 27) on ROW_LANES threads (CUDA)."""
+    t, lane = wp.tid()
+    c = first + t
+    s = wp.vec3d()
+    for k in range(offsets[c] + lane, offsets[c + 1], ROW_LANES):
+        s += weights[k] * fine[fine_index[k]]
+    total = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+    if lane == 0:
+        coarse[c] = free_part(total, coarse_fixed[c])
+
+
+@wp.kernel(enable_backward=False)
 def prolong_add(
     coarse: wp.array(dtype=wp.vec3d),
     parents: wp.array2d(dtype=wp.int32),
@@ -338,6 +436,34 @@ def dense_block_solve(
             j = 3 * k + c
             out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
     e[i] = out
+
+
+@wp.kernel(enable_backward=False)
+def dense_block_solve_lanes(
+    r: wp.array(dtype=wp.vec3d),
+    inverses: wp.array3d(dtype=wp.float64),
+    node_start: wp.array(dtype=wp.int32),
+    node_count: wp.array(dtype=wp.int32),
+    structure_of_dof: wp.array(dtype=wp.int32),
+    first: int,
+    e: wp.array(dtype=wp.vec3d),
+):
+    """dense_block_solve, a coarse node's row on ROW_LANES threads (CUDA): lane l sums the
+    structure's nodes l, l + ROW_LANES, ..."""
+    t, lane = wp.tid()
+    i = first + t
+    s = structure_of_dof[i]
+    n0 = node_start[s]
+    row = 3 * (i - n0)
+    out = wp.vec3d()
+    for k in range(lane, node_count[s], ROW_LANES):
+        rk = r[n0 + k]
+        for c in range(3):
+            j = 3 * k + c
+            out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
+    total = wp.tile_sum(wp.tile(out, preserve_type=True))[0]
+    if lane == 0:
+        e[i] = total
 
 
 @wp.kernel(enable_backward=False)
@@ -416,6 +542,35 @@ def chebyshev_step(
 
 
 overload_block_types(chebyshev_step, "values")
+
+
+@wp.kernel(enable_backward=False)
+def chebyshev_step_lanes(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    shift: wp.array(dtype=wp.float64),
+    rhs: wp.array(dtype=wp.vec3d),
+    inverse: wp.array(dtype=wp.mat33d),
+    a: wp.float64,
+    b: wp.float64,
+    e_in: wp.array(dtype=wp.vec3d),
+    first: int,
+    d: wp.array(dtype=wp.vec3d),
+    e_out: wp.array(dtype=wp.vec3d),
+):
+    """chebyshev_step, a block row on ROW_LANES threads (CUDA)."""
+    k, lane = wp.tid()
+    i = first + k
+    Ae = free_part(row_product_lanes(row_length, columns, values, e_in, shift, i, lane), fixed[i])
+    if lane == 0:
+        di = a * d[i] + b * (inverse[i] @ (rhs[i] - Ae))
+        d[i] = di
+        e_out[i] = e_in[i] + di
+
+
+overload_block_types(chebyshev_step_lanes, "values")
 
 
 @wp.kernel(enable_backward=False)

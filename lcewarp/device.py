@@ -166,13 +166,27 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
 MIN_ROWS_PER_THREAD = 16384
 
+# On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/linalg.py ROW_LANES) runs a row
+# per warp: below it a thread per row leaves most of the GPU idle and the kernel waits on each
+# thread's chain of dependent loads; above it the thread-per-row kernels read the slot-major
+# blocks coalesced, near the copy bandwidth (100 posts: 78 %).
+LANES_MAX_ROWS = 131072
 
-def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None) -> None:
+
+def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None, lanes=None) -> None:
     """Launch a kernel of independent rows whose last input is its first row (thread k handles
     row first + k): one launch on CUDA (also inside a captured graph); on the CPU one launch per
     core from threads once there are min_rows (default MIN_ROWS_PER_THREAD) rows per core (16
-    posts, 2 cores: a V-cycle 150 -> 105 ms, a matrix product 15 -> 7.3 ms)."""
+    posts, 2 cores: a V-cycle 150 -> 105 ms, a matrix product 15 -> 7.3 ms).
+
+    lanes: the kernel's twin taking a row on linalg.ROW_LANES threads (same inputs), which CUDA
+    launches instead for up to LANES_MAX_ROWS rows."""
     if wp.get_device(device).is_cuda:
+        if lanes is not None and rows <= LANES_MAX_ROWS:
+            from lcewarp.kernels.linalg import ROW_LANES
+
+            wp.launch(lanes, dim=(rows, ROW_LANES), inputs=inputs + [0], outputs=outputs, device=device, block_dim=ROW_LANES)
+            return
         wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
         return
     min_rows = MIN_ROWS_PER_THREAD if min_rows is None else min_rows

@@ -249,7 +249,7 @@ class EquilibriumSolver:
         """y = P (H + shift) x with the last assembled Hessian."""
         m = self.model
         launch_rows(linalg.bsr_mv_free, m.node_count, [m.row_length, m.columns, self.values, x, m.fixed, self.shift], [y],
-                    m.device)
+                    m.device, lanes=linalg.bsr_mv_free_lanes)
 
     def min_jacobian(self, positions) -> float:
         """Smallest det F over every element's Gauss points and corners."""

@@ -322,7 +322,7 @@ class MultigridPreconditioner:
             return
         m = lv.model
         launch_rows(linalg.bsr_mv_free, m.node_count, [lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift], [y],
-                    m.device)
+                    m.device, lanes=linalg.bsr_mv_free_lanes)
 
     def _inverse(self, k: int):
         return self.solver.block_inverse if k == 0 else self.levels[k].inverse
@@ -374,13 +374,13 @@ class MultigridPreconditioner:
             # a = 0: the stale (finite) direction in lv.d drops out.
             other = lv.tmp if current is e else e
             launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current], [lv.d, other],
-                        dev)
+                        dev, lanes=linalg.chebyshev_step_lanes)
             current, steps = other, steps - 1
         for _ in range(steps):
             other = lv.tmp if current is e else e
             rho_new = 1.0 / (2.0 * sigma - rho)
             launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
-                        [lv.d, other], dev)
+                        [lv.d, other], dev, lanes=linalg.chebyshev_step_lanes)
             current, rho = other, rho_new
         assert current is e
 
@@ -391,12 +391,13 @@ class MultigridPreconditioner:
         if k == len(self.levels) - 1:
             # A row costs 3 x 3 n_s products (~25x a fine row's): worth a thread from 1,024 rows on.
             launch_rows(linalg.dense_block_solve, n, [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
-                        [e], dev, min_rows=1024)
+                        [e], dev, min_rows=1024, lanes=linalg.dense_block_solve_lanes)
             return
         self._smooth(k, rhs, e, from_zero=True)
-        launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev)
+        launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev, lanes=linalg.residual_free_lanes)
         coarse = self.levels[k + 1]
-        launch_rows(linalg.restrict, coarse.model.node_count, [*lv.restriction, lv.r, coarse.model.fixed], [coarse.rhs], dev)
+        launch_rows(linalg.restrict, coarse.model.node_count, [*lv.restriction, lv.r, coarse.model.fixed], [coarse.rhs], dev,
+                    lanes=linalg.restrict_lanes)
         self._vcycle(k + 1, coarse.rhs, coarse.e)
         # The post-smoothing starts from e + P e_coarse, in lv.tmp when its degree is odd (see _smooth).
         start = lv.tmp if self._sweeps(k) % 2 == 1 else e

@@ -324,6 +324,56 @@ def test_cpu_and_cuda_agree():
     assert np.abs(results[0] - results[1]).max() < 1e-6
 
 
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
+    """On CUDA small meshes take a block row per warp (kernels/linalg.py ROW_LANES): every "_lanes"
+    kernel gives its thread-per-row twin's rows to round-off, on every multigrid level of a bent,
+    activated post (rows with constraints, coarse Galerkin rows, the coarsest dense solve)."""
+    from lcewarp.device import LANES_MAX_ROWS
+
+    device = "cuda:0"
+    model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
+    x = model.mesh.rest_positions[:, 0]
+    state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0),
+                             options=SolverOptions(stiffness_precision=precision))
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    mg = solver.multigrid
+    assert len(mg.levels) >= 3
+    rng = np.random.default_rng(5)
+
+    def vec(n):
+        return wp.array(rng.standard_normal((n, 3)), dtype=wp.vec3d, device=device)
+
+    def both(kernel, lanes, rows, inputs, outputs):
+        """Run both kernels from the same outputs' starting values; compare what they leave there."""
+        results = []
+        for k in (kernel, lanes):
+            outs = [wp.clone(o) for o in outputs]
+            wp.launch(k, dim=(rows, linalg.ROW_LANES) if k is lanes else rows, inputs=inputs + [0], outputs=outs, device=device,
+                      block_dim=linalg.ROW_LANES if k is lanes else 256)
+            results.append([o.numpy() for o in outs])
+        for a, b in zip(*results):
+            assert np.abs(a - b).max() <= 1e-12 * max(np.abs(a).max(), 1e-300), kernel.key
+
+    for k in range(len(mg.levels) - 1):
+        lv = mg.levels[k]
+        n = lv.model.node_count
+        op = mg._operator(k)
+        e = vec(n)
+        both(linalg.bsr_mv_free, linalg.bsr_mv_free_lanes, n, op[:3] + [e, op[3], op[4]], [vec(n)])
+        both(linalg.residual_free, linalg.residual_free_lanes, n, op + [vec(n), e], [vec(n)])
+        both(linalg.chebyshev_step, linalg.chebyshev_step_lanes, n,
+             op + [vec(n), mg._inverse(k), wp.float64(0.3), wp.float64(0.7), e], [vec(n), vec(n)])
+        coarse = mg.levels[k + 1]
+        cn = coarse.model.node_count
+        both(linalg.restrict, linalg.restrict_lanes, cn, [*lv.restriction, vec(n), coarse.model.fixed], [vec(cn)])
+    last = mg.levels[-1].model
+    both(linalg.dense_block_solve, linalg.dense_block_solve_lanes, last.node_count,
+         [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node], [vec(last.node_count)])
+    assert model.node_count <= LANES_MAX_ROWS  # the route a solve of this post takes
+
+
 def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
     """The solver assembles with 36 threads per element on CUDA and one per element on the CPU:
     both must give the same blocks, on an activated, bent post (float64 and float32 storage)."""
