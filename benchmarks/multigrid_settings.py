@@ -48,8 +48,10 @@ def main():
     init = multigrid.MultigridPreconditioner.__init__
     rows = []
     lanes_max_rows = lcewarp_device.LANES_MAX_ROWS
+    child_threads = multigrid.CHILD_THREADS_BELOW_PAIRS
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
         lcewarp_device.LANES_MAX_ROWS = lanes_max_rows if lanes else -1
+        multigrid.CHILD_THREADS_BELOW_PAIRS = child_threads if lanes else 0
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
         multigrid.MultigridPreconditioner.__init__ = patched
@@ -68,6 +70,7 @@ def main():
         finally:
             multigrid.MultigridPreconditioner.__init__ = init
             lcewarp_device.LANES_MAX_ROWS = lanes_max_rows
+            multigrid.CHILD_THREADS_BELOW_PAIRS = child_threads
         rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
                      "row lanes": "yes" if lanes else "no",
                      "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",

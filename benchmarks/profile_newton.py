@@ -95,12 +95,14 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--no-lanes", action="store_true", help="CUDA: thread-per-row kernels only (lcewarp.device.LANES_MAX_ROWS)")
+    p.add_argument("--no-lanes", action="store_true", help="CUDA: thread-per-row kernels only, and a thread per (cell, pair) for the first coarse operator")
     a = p.parse_args()
     if a.no_lanes:
         import lcewarp.device
+        import lcewarp.multigrid
 
         lcewarp.device.LANES_MAX_ROWS = -1
+        lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS = 0
     device = setup(a.device)
     print(device_line(device))
     solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)

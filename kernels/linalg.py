@@ -573,6 +573,60 @@ def chebyshev_step_lanes(
 overload_block_types(chebyshev_step_lanes, "values")
 
 
+@wp.func
+def galerkin_fine_node(
+    c: int,
+    I: int,
+    restrict_fine: wp.array(dtype=wp.int32),
+    restrict_weights: wp.array(dtype=wp.float64),
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    parents: wp.array2d(dtype=wp.int32),
+    weights: wp.array2d(dtype=wp.float64),
+    coarse_fixed: wp.array(dtype=wp.vec3d),
+    coarse_row_length: wp.array(dtype=wp.int32),
+    coarse_columns: wp.array(dtype=wp.int32),
+    coarse_values: wp.array(dtype=Any),
+):
+    """galerkin_rows' terms of fine node i = restrict_fine[c] (entry c of column I of P) in coarse row I."""
+    n = row_length.shape[0]
+    nc = coarse_row_length.shape[0]
+    one = wp.vec3d(ONE, ONE, ONE)
+    free_I = one - coarse_fixed[I]
+    i = restrict_fine[c]
+    left = restrict_weights[c] * wp.cw_mul(one - fixed[i], free_I)
+    for slot in range(row_length[i]):
+        b = slot * n + i
+        j = columns[b]
+        A = wp.mat33d(values[b])
+        free_j = one - fixed[j]
+        for l in range(8):
+            J = parents[j, l]
+            wj = weights[j, l]
+            if J >= I and wj != ZERO:  # the upper triangle; mirror_lower_blocks copies it below
+                right = wj * wp.cw_mul(free_j, one - coarse_fixed[J])
+                # Binary search of J over the slots of coarse row I.
+                lo = int(0)
+                hi = coarse_row_length[I] - 1
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if coarse_columns[mid * nc + I] < J:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                block = wp.mat33d(
+                    left[0] * A[0, 0] * right[0], left[0] * A[0, 1] * right[1], left[0] * A[0, 2] * right[2],
+                    left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
+                    left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
+                )
+                k = lo * nc + I
+                if coarse_columns[k] == J:
+                    # A plain add on the CPU (each thread owns its rows); CUDA's lanes share a row.
+                    wp.atomic_add(coarse_values, k, type(coarse_values[0])(block))
+
+
 @wp.kernel(enable_backward=False)
 def galerkin_rows(
     restrict_offsets: wp.array(dtype=wp.int32),
@@ -604,43 +658,54 @@ def galerkin_rows(
     ascending columns.
     """
     I = first + wp.tid()
-    n = row_length.shape[0]
-    nc = coarse_row_length.shape[0]
-    one = wp.vec3d(ONE, ONE, ONE)
-    free_I = one - coarse_fixed[I]
     for c in range(restrict_offsets[I], restrict_offsets[I + 1]):
-        i = restrict_fine[c]
-        left = restrict_weights[c] * wp.cw_mul(one - fixed[i], free_I)
-        for slot in range(row_length[i]):
-            b = slot * n + i
-            j = columns[b]
-            A = wp.mat33d(values[b])
-            free_j = one - fixed[j]
-            for l in range(8):
-                J = parents[j, l]
-                wj = weights[j, l]
-                if J >= I and wj != ZERO:  # the upper triangle; mirror_lower_blocks copies it below
-                    right = wj * wp.cw_mul(free_j, one - coarse_fixed[J])
-                    # Binary search of J over the slots of coarse row I.
-                    lo = int(0)
-                    hi = coarse_row_length[I] - 1
-                    while lo < hi:
-                        mid = (lo + hi) // 2
-                        if coarse_columns[mid * nc + I] < J:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    block = wp.mat33d(
-                        left[0] * A[0, 0] * right[0], left[0] * A[0, 1] * right[1], left[0] * A[0, 2] * right[2],
-                        left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
-                        left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
-                    )
-                    k = lo * nc + I
-                    if coarse_columns[k] == J:
-                        coarse_values[k] = coarse_values[k] + type(coarse_values[0])(block)
+        galerkin_fine_node(c, I, restrict_fine, restrict_weights, row_length, columns, values, fixed, parents, weights,
+                           coarse_fixed, coarse_row_length, coarse_columns, coarse_values)
 
 
 overload_block_types(galerkin_rows, "values", "coarse_values")
+
+
+@wp.kernel(enable_backward=False)
+def galerkin_rows_lanes(
+    restrict_offsets: wp.array(dtype=wp.int32),
+    restrict_fine: wp.array(dtype=wp.int32),
+    restrict_weights: wp.array(dtype=wp.float64),
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    fixed: wp.array(dtype=wp.vec3d),
+    parents: wp.array2d(dtype=wp.int32),
+    weights: wp.array2d(dtype=wp.float64),
+    coarse_fixed: wp.array(dtype=wp.vec3d),
+    coarse_row_length: wp.array(dtype=wp.int32),
+    coarse_columns: wp.array(dtype=wp.int32),
+    first: int,
+    coarse_values: wp.array(dtype=Any),
+):
+    """galerkin_rows, coarse row I's fine nodes (up to 27) split between ROW_LANES threads (CUDA),
+    which add into the row's blocks atomically (the sums' order, hence their last bits, vary)."""
+    t, lane = wp.tid()
+    I = first + t
+    for c in range(restrict_offsets[I] + lane, restrict_offsets[I + 1], ROW_LANES):
+        galerkin_fine_node(c, I, restrict_fine, restrict_weights, row_length, columns, values, fixed, parents, weights,
+                           coarse_fixed, coarse_row_length, coarse_columns, coarse_values)
+
+
+overload_block_types(galerkin_rows_lanes, "values", "coarse_values")
+
+
+@wp.func
+def mirror_block(row_length: wp.array(dtype=wp.int32), columns: wp.array(dtype=wp.int32),
+                 transpose_index: wp.array(dtype=wp.int32), I: int, slot: int, values: wp.array(dtype=Any)):
+    """Slot `slot` of row I for mirror_lower_blocks."""
+    k = slot * row_length.shape[0] + I
+    J = columns[k]
+    if J < I:
+        values[k] = wp.transpose(values[transpose_index[k]])
+    elif J == I:
+        d = wp.mat33d(values[k])
+        values[k] = type(values[0])(HALF * (d + wp.transpose(d)))
 
 
 @wp.kernel(enable_backward=False)
@@ -656,15 +721,26 @@ def mirror_lower_blocks(
     symmetric part: a symmetric operator from its upper half, exactly symmetric. Rows write only
     their lower and diagonal blocks and read only upper ones and their own diagonal."""
     I = first + wp.tid()
-    n = row_length.shape[0]
     for slot in range(row_length[I]):
-        k = slot * n + I
-        J = columns[k]
-        if J < I:
-            values[k] = wp.transpose(values[transpose_index[k]])
-        elif J == I:
-            d = wp.mat33d(values[k])
-            values[k] = type(values[0])(HALF * (d + wp.transpose(d)))
+        mirror_block(row_length, columns, transpose_index, I, slot, values)
 
 
 overload_block_types(mirror_lower_blocks, "values")
+
+
+@wp.kernel(enable_backward=False)
+def mirror_lower_blocks_lanes(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    transpose_index: wp.array(dtype=wp.int32),
+    first: int,
+    values: wp.array(dtype=Any),
+):
+    """mirror_lower_blocks, a row's slots on ROW_LANES threads (CUDA)."""
+    t, lane = wp.tid()
+    I = first + t
+    for slot in range(lane, row_length[I], ROW_LANES):
+        mirror_block(row_length, columns, transpose_index, I, slot, values)
+
+
+overload_block_types(mirror_lower_blocks_lanes, "values")

@@ -164,6 +164,12 @@ class Level:
     transpose: object = None  # (k > 0) block index of (j, i) for each stored block (i, j)
 
 
+# CUDA: below this many (coarse cell, corner pair) threads the first coarse operator takes a thread
+# per octant too (kernels/coarsening.py coarse_cell_stiffness_children): one post's 22,500 pairs
+# would each compute their 64 Gauss point blocks in a row on a mostly idle GPU.
+CHILD_THREADS_BELOW_PAIRS = 100_000
+
+
 class MultigridPreconditioner:
     """V-cycle preconditioner for an :class:`EquilibriumSolver` (see module docstring).
 
@@ -248,7 +254,10 @@ class MultigridPreconditioner:
             lv.values.zero_()
             if k == 1 and self.galerkin == "elements":
                 m, cm, solver = fine.model, lv.model, self.solver
-                wp.launch(coarsening.coarse_cell_stiffness, dim=cm.element_count * 36,
+                # A thread per (cell, pair), or on a small mesh per (cell, pair, octant) to fill the GPU.
+                children = wp.get_device(dev).is_cuda and cm.element_count * 36 < CHILD_THREADS_BELOW_PAIRS
+                wp.launch(coarsening.coarse_cell_stiffness_children if children else coarsening.coarse_cell_stiffness,
+                          dim=cm.element_count * (288 if children else 36),
                           inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes,
                                   cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
             else:
@@ -256,8 +265,10 @@ class MultigridPreconditioner:
                 # A coarse row is ~20x a fine row's work: worth a thread from 64 rows on.
                 launch_rows(linalg.galerkin_rows, lv.model.node_count,
                             [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
-                             fine.weights, lv.model.fixed, lv.row_length, lv.columns], [lv.values], dev, min_rows=64)
-                launch_rows(linalg.mirror_lower_blocks, lv.model.node_count, [lv.row_length, lv.columns, lv.transpose], [lv.values], dev)
+                             fine.weights, lv.model.fixed, lv.row_length, lv.columns], [lv.values], dev, min_rows=64,
+                            lanes=linalg.galerkin_rows_lanes)
+                launch_rows(linalg.mirror_lower_blocks, lv.model.node_count, [lv.row_length, lv.columns, lv.transpose], [lv.values], dev,
+                            lanes=linalg.mirror_lower_blocks_lanes)
             wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
                       inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
 

@@ -329,8 +329,10 @@ def test_cpu_and_cuda_agree():
 def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
     """On CUDA small meshes take a block row per warp (kernels/linalg.py ROW_LANES): every "_lanes"
     kernel gives its thread-per-row twin's rows to round-off, on every multigrid level of a bent,
-    activated post (rows with constraints, coarse Galerkin rows, the coarsest dense solve)."""
+    activated post (rows with constraints, coarse Galerkin rows and their products, the coarsest
+    dense solve)."""
     from lcewarp.device import LANES_MAX_ROWS
+    from lcewarp.multigrid import MultigridPreconditioner
 
     device = "cuda:0"
     model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
@@ -338,14 +340,14 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
     state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0),
                              options=SolverOptions(stiffness_precision=precision))
     solver.assemble_hessian(state.positions, state.trans_fraction)
-    mg = solver.multigrid
+    mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
     assert len(mg.levels) >= 3
     rng = np.random.default_rng(5)
 
     def vec(n):
         return wp.array(rng.standard_normal((n, 3)), dtype=wp.vec3d, device=device)
 
-    def both(kernel, lanes, rows, inputs, outputs):
+    def both(kernel, lanes, rows, inputs, outputs, rtol=1e-12):
         """Run both kernels from the same outputs' starting values; compare what they leave there."""
         results = []
         for k in (kernel, lanes):
@@ -354,7 +356,7 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
                       block_dim=linalg.ROW_LANES if k is lanes else 256)
             results.append([o.numpy() for o in outs])
         for a, b in zip(*results):
-            assert np.abs(a - b).max() <= 1e-12 * max(np.abs(a).max(), 1e-300), kernel.key
+            assert np.abs(a - b).max() <= rtol * max(np.abs(a).max(), 1e-300), kernel.key
 
     for k in range(len(mg.levels) - 1):
         lv = mg.levels[k]
@@ -368,6 +370,15 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
         coarse = mg.levels[k + 1]
         cn = coarse.model.node_count
         both(linalg.restrict, linalg.restrict_lanes, cn, [*lv.restriction, vec(n), coarse.model.fixed], [vec(cn)])
+    for k in range(2, len(mg.levels)):  # the coarse operators from the blocks of the level above
+        fine, lv = mg.levels[k - 1], mg.levels[k]
+        n = lv.model.node_count
+        both(linalg.galerkin_rows, linalg.galerkin_rows_lanes, n,
+             [*fine.restriction, fine.model.row_length, fine.model.columns, fine.values, fine.model.fixed, fine.parents, fine.weights,
+              lv.model.fixed, lv.row_length, lv.columns], [wp.zeros_like(lv.values)],
+             rtol=1e-12 if precision == "float64" else 2e-5)  # float32 blocks summed in another order
+        both(linalg.mirror_lower_blocks, linalg.mirror_lower_blocks_lanes, n, [lv.row_length, lv.columns, lv.transpose],
+             [wp.clone(lv.values)])
     last = mg.levels[-1].model
     both(linalg.dense_block_solve, linalg.dense_block_solve_lanes, last.node_count,
          [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node], [vec(last.node_count)])
@@ -487,6 +498,32 @@ def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(dev
     its_mg, negative_mg = solver._run_pcg(1e-10)
     assert not negative and not negative_mg
     assert its_mg < 0.25 * its
+
+
+def test_first_coarse_operator_by_octant_threads_equals_by_pair_threads(device):
+    """Small meshes on CUDA build the first coarse operator with a thread per (cell, pair, octant)
+    (coarse_cell_stiffness_children) instead of per (cell, pair): the same blocks to round-off,
+    on a bent, activated post with a clamped base (the constrained-element branch)."""
+    from lcewarp.kernels import coarsening
+    from lcewarp.multigrid import MultigridPreconditioner
+
+    model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
+    x = model.mesh.rest_positions[:, 0]
+    state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    mg = MultigridPreconditioner(solver, galerkin="elements")
+    m, lv = model, mg.levels[1]
+    cm = lv.model
+    blocks = []
+    for kernel, per_cell in ((coarsening.coarse_cell_stiffness, 36), (coarsening.coarse_cell_stiffness_children, 288)):
+        values = wp.zeros_like(lv.values)
+        wp.launch(kernel, dim=cm.element_count * per_cell,
+                  inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes, cm.fixed,
+                          cm.element_blocks], outputs=[values], device=device)
+        blocks.append(values.numpy())
+    scale = np.abs(blocks[0]).max()
+    assert scale > 0
+    assert np.abs(blocks[0] - blocks[1]).max() < 1e-12 * scale
 
 
 def _dense_bsr(row_length, columns, values, n):
