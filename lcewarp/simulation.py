@@ -166,8 +166,8 @@ class Simulation:
         thermal_actuation: bool = False,
         skip_steady: bool = True,
         check_jacobian: bool = True,
-        light_transport: str = "march",
-        light_cutoff: float = 1e-11,
+        light_transport: str = "surface_march",
+        light_cutoff: float = 1e-5,
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")

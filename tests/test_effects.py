@@ -146,15 +146,23 @@ def _tips(model, **effects):
     return TopFaces(model.mesh).measure(state.positions.numpy())[0]
 
 
-def test_irrelevant_effects_do_not_change_the_result():
-    """Widely spaced posts across the light: shadowing on or off gives the same bits; a lone
-    straight post: self-shadowing on or off likewise."""
+@pytest.mark.parametrize("light_transport", ["march", "surface_march"])
+def test_irrelevant_effects_do_not_change_the_result(light_transport):
+    """Widely spaced posts across the light: shadowing on or off gives the same bits with the
+    march; a lone straight post: self-shadowing on or off likewise. The surface march (the
+    default) runs in two stages where a BVH exists, one without: the same tips to the solver's
+    tolerance, not the same bits."""
+    def same(a, b):
+        if light_transport == "march":
+            return np.array_equal(a, b)
+        return np.allclose(a, b, rtol=1e-6, atol=1e-7 * np.abs(a).max())
+
     apart = small_post(centers=((0.0, 0.0), (0.0, 60.0)))
-    assert np.array_equal(_tips(apart, inter_shadowing=True, self_shadowing=False),
-                          _tips(apart, inter_shadowing=False, self_shadowing=False))
+    assert same(_tips(apart, inter_shadowing=True, self_shadowing=False, light_transport=light_transport),
+                _tips(apart, inter_shadowing=False, self_shadowing=False, light_transport=light_transport))
     lone = small_post()
-    assert np.array_equal(_tips(lone, inter_shadowing=False, self_shadowing=True),
-                          _tips(lone, inter_shadowing=False, self_shadowing=False))
+    assert same(_tips(lone, inter_shadowing=False, self_shadowing=True, light_transport=light_transport),
+                _tips(lone, inter_shadowing=False, self_shadowing=False, light_transport=light_transport))
 
 
 def test_relevant_shadowing_changes_the_result():
