@@ -26,6 +26,7 @@
 #                                                    # the warm solve's kernels, the light's roofline
 #   bash benchmarks/gpu_session.sh open2 OUT         # call 2 of 2 (~9 min): the CUDA mechanics tests, light in the run with the
 #                                                    # surface march, the 16-post string study on CUDA
+#   bash benchmarks/gpu_session.sh last OUT          # onepost's first half (~3 min)
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -196,6 +197,14 @@ open2)
   T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
     --knobs voxel,dt,coupling,preconditioner,precision --out "$out/study16"
+  ;;
+last)
+  # onepost's first half, for ~3 minutes of device time: the CUDA mechanics tests (the row-lanes
+  # kernels against their twins), the peers' post, its kernels, the run's light at cutoff 1e-5.
+  T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
+  T=35 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
+  T=60 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-5
   ;;
 onepost)
   T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
