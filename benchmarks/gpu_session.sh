@@ -207,13 +207,9 @@ last)
   T=60 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-5
   ;;
 onepost)
-  T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
-  T=40 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  T=50 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
+  bash "$0" last "$out"
   T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --no-lanes
-  for cutoff in 1e-5 1e-11; do
-    T=70 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff $cutoff
-  done
+  T=70 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-11
   T=90 run python3 benchmarks/multigrid_settings.py --device cuda --repeats 3
   T=50 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march --light-cutoffs 1e-6
