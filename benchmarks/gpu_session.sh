@@ -52,6 +52,16 @@ showcase_run() {
     --set output.xdmf=false --set output.frame_every=8.0 "$@"
   T=120 run python3 benchmarks/showcase_pictures.py "$HOME/$dir" "$out"
 }
+# The peers' post on this card (torch is on the GPU machine; torch-fem and pyamg come as wheels in
+# PEERS, pip download --no-deps): peer_runs PEERS SECONDS_EACH.
+peer_runs() {
+  local peers=$1
+  if ls "$peers"/*.whl >/dev/null 2>&1; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$peers"/*.whl 2>&1 | tail -2
+  fi
+  PYTHONPATH="$peers/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=$2 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
+  T=$2 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+}
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$log"
 # The carried kernel cache (benchmarks/prebuild_cuda.py, or the last session's), into Warp's cache
 # directory, so that this machine compiles only what changed since.
@@ -68,15 +78,8 @@ mech400)
   T=450 run python3 benchmarks/bench_mechanics.py --device cuda --posts 400 --preconditioners multigrid --precisions float64,float32
   ;;
 peers)
-  peers=$3
-  # torch is on the GPU machine; torch-fem and pyamg come as wheels in PEERS (pip download --no-deps).
-  if ls "$peers"/*.whl >/dev/null 2>&1; then
-    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$peers"/*.whl 2>&1 | tail -2
-    export PYTHONPATH="$HOME/peers-site:$PYTHONPATH"
-  fi
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  PYTHONPATH="$peers/gpu-stubs:$PYTHONPATH" T=90 run python3 "$peers/bench_torchfem.py" --device cuda --n 10 --repeats 3
-  T=120 run python3 "$peers/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  peer_runs "$3" 120
   ;;
 refinement)
   T=240 run python3 -m pytest -q -p no:cacheprovider -m slow tests/test_mechanics.py -k "refinement and cuda"
@@ -141,11 +144,7 @@ first)
   light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
   T=120 run python3 benchmarks/bench_light.py $light --transports march,surface_march --light-cutoffs 1e-11,1e-5
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  if ls "$3"/*.whl >/dev/null 2>&1; then
-    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
-  fi
-  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=90 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
-  T=90 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  peer_runs "$3" 90
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
   T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
@@ -157,11 +156,7 @@ short)
   light="--device cuda --posts 400 --direction 1 0 0 --fresh --shape circle --no-self-shadowing"
   T=150 run python3 benchmarks/bench_light.py $light --transports march,surface_march
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  if ls "$3"/*.whl >/dev/null 2>&1; then
-    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
-  fi
-  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=80 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
-  T=80 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  peer_runs "$3" 80
   ;;
 tiny)
   # Issue 3's 10 ms target alone, for a session with ~3 minutes of device time left.
@@ -184,11 +179,7 @@ open1)
   T=100 run python3 benchmarks/bench_light.py $light --transports surface_march,march --light-cutoffs 1e-11,1e-5
   T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda and surface"
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  if ls "$3"/*.whl >/dev/null 2>&1; then
-    python3 -m pip install -q --no-index --no-deps --target "$HOME/peers-site" "$3"/*.whl 2>&1 | tail -2
-  fi
-  PYTHONPATH="$3/gpu-stubs:$HOME/peers-site:$PYTHONPATH" T=90 run python3 "$3/bench_torchfem.py" --device cuda --n 10 --repeats 3
-  T=90 run python3 "$3/bench_warpfem.py" --device cuda --n 10 --repeats 3 --solver cg
+  peer_runs "$3" 90
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=60 run python3 benchmarks/light_profile.py --device cuda --posts 400 --repeats 5 --constructors none
   ;;
