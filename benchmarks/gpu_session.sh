@@ -191,15 +191,16 @@ open2)
   ;;
 last)
   # onepost's first half, for ~3 minutes of device time: the CUDA mechanics tests (the row-lanes
-  # kernels against their twins), the peers' post, its kernels, the run's light at cutoff 1e-5.
+  # kernels against their twins), the peers' post, its kernels with the lanes on and off (they are
+  # off by default until this has run), the run's light at cutoff 1e-5.
   T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
   T=35 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --lanes
   T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
   T=60 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-5
   ;;
 onepost)
   bash "$0" last "$out"
-  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --no-lanes
   T=70 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-11
   T=90 run python3 benchmarks/multigrid_settings.py --device cuda --repeats 3
   T=50 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from common import device_line, print_table, setup  # noqa: E402
-from profile_newton import peers_case  # noqa: E402
+from profile_newton import enable_lanes, peers_case  # noqa: E402
 
 from lcewarp import device as lcewarp_device  # noqa: E402
 from lcewarp import multigrid  # noqa: E402
@@ -47,11 +47,12 @@ def main():
     top = np.isclose(model.mesh.rest_positions[:, 2], model.mesh.rest_positions[:, 2].max())
     init = multigrid.MultigridPreconditioner.__init__
     rows = []
-    lanes_max_rows = lcewarp_device.LANES_MAX_ROWS
-    child_threads = multigrid.CHILD_THREADS_BELOW_PAIRS
+    defaults = lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
-        lcewarp_device.LANES_MAX_ROWS = lanes_max_rows if lanes else -1
-        multigrid.CHILD_THREADS_BELOW_PAIRS = child_threads if lanes else 0
+        if lanes:
+            enable_lanes()
+        else:
+            lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS = 0, 0
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
         multigrid.MultigridPreconditioner.__init__ = patched
@@ -69,8 +70,7 @@ def main():
             levels = solver.multigrid.level_sizes
         finally:
             multigrid.MultigridPreconditioner.__init__ = init
-            lcewarp_device.LANES_MAX_ROWS = lanes_max_rows
-            multigrid.CHILD_THREADS_BELOW_PAIRS = child_threads
+            lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS = defaults
         rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
                      "row lanes": "yes" if lanes else "no",
                      "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",

@@ -62,6 +62,15 @@ def instrument(solver, device):
     return totals
 
 
+def enable_lanes() -> None:
+    """The small-mesh CUDA kernels at the sizes they are meant for (off by default until measured)."""
+    import lcewarp.device
+    import lcewarp.multigrid
+
+    lcewarp.device.LANES_MAX_ROWS = 131072
+    lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS = 100_000
+
+
 def peers_case(device):
     n, voxel = 10, 3.0
     mesh = build_hex_mesh([post_structure("square", n * voxel, 5 * n * voxel, voxel)])
@@ -95,14 +104,12 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--no-lanes", action="store_true", help="CUDA: thread-per-row kernels only, and a thread per (cell, pair) for the first coarse operator")
+    p.add_argument("--lanes", action="store_true",
+                   help="CUDA: the row-lanes kernels up to 131,072 rows and octant threads for the first coarse operator "
+                        "below 100,000 pairs (lcewarp.device.LANES_MAX_ROWS, lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS)")
     a = p.parse_args()
-    if a.no_lanes:
-        import lcewarp.device
-        import lcewarp.multigrid
-
-        lcewarp.device.LANES_MAX_ROWS = -1
-        lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS = 0
+    if a.lanes:
+        enable_lanes()
     device = setup(a.device)
     print(device_line(device))
     solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)

@@ -167,10 +167,14 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
 MIN_ROWS_PER_THREAD = 16384
 
 # On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/linalg.py ROW_LANES) runs a row
-# per warp: below it a thread per row leaves most of the GPU idle and the kernel waits on each
-# thread's chain of dependent loads; above it the thread-per-row kernels read the slot-major
-# blocks coalesced, near the copy bandwidth (100 posts: 78 %).
-LANES_MAX_ROWS = 131072
+# per warp: below ~10 posts a thread per row leaves most of the GPU idle and the kernel waits on
+# each thread's chain of dependent loads (one post on an H100: ~17 us per V-cycle kernel); above
+# it the thread-per-row kernels read the slot-major blocks coalesced, near the copy bandwidth
+# (100 posts: 78 %). The value meant is 131,072 rows; it stays 0 (off) until the twins have run on
+# a GPU: session 10 built them (they compile for sm_90, and tests/test_mechanics.py compares each
+# with its thread-per-row kernel on CUDA) but had no device time left to run that test. The next
+# GPU session: `gpu_session.sh last` (the test, then profile_newton.py --lanes beside the default).
+LANES_MAX_ROWS = 0
 
 
 def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None, lanes=None) -> None:

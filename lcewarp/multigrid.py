@@ -165,9 +165,11 @@ class Level:
 
 
 # CUDA: below this many (coarse cell, corner pair) threads the first coarse operator takes a thread
-# per octant too (kernels/coarsening.py coarse_cell_stiffness_children): one post's 22,500 pairs
-# would each compute their 64 Gauss point blocks in a row on a mostly idle GPU.
-CHILD_THREADS_BELOW_PAIRS = 100_000
+# per octant too (kernels/coarsening.py coarse_cell_stiffness_children; the same blocks, tested on
+# every device): one post's 22,500 pairs each compute their 64 Gauss point blocks in a row on a
+# mostly idle GPU. The value meant is 100,000; 0 (off) until measured on a GPU, like
+# lcewarp.device.LANES_MAX_ROWS.
+CHILD_THREADS_BELOW_PAIRS = 0
 
 
 class MultigridPreconditioner:

@@ -327,11 +327,11 @@ def test_cpu_and_cuda_agree():
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
-    """On CUDA small meshes take a block row per warp (kernels/linalg.py ROW_LANES): every "_lanes"
+    """On CUDA small meshes are to take a block row per warp (kernels/linalg.py ROW_LANES; off until
+    this test has passed on a GPU, lcewarp.device.LANES_MAX_ROWS): every "_lanes"
     kernel gives its thread-per-row twin's rows to round-off, on every multigrid level of a bent,
     activated post (rows with constraints, coarse Galerkin rows and their products, the coarsest
     dense solve)."""
-    from lcewarp.device import LANES_MAX_ROWS
     from lcewarp.multigrid import MultigridPreconditioner
 
     device = "cuda:0"
@@ -382,7 +382,6 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
     last = mg.levels[-1].model
     both(linalg.dense_block_solve, linalg.dense_block_solve_lanes, last.node_count,
          [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node], [vec(last.node_count)])
-    assert model.node_count <= LANES_MAX_ROWS  # the route a solve of this post takes
 
 
 def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
