@@ -47,12 +47,12 @@ def main():
     top = np.isclose(model.mesh.rest_positions[:, 2], model.mesh.rest_positions[:, 2].max())
     init = multigrid.MultigridPreconditioner.__init__
     rows = []
-    defaults = lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS
+    default_lanes = lcewarp_device.LANES_MAX_ROWS
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
         if lanes:
             enable_lanes()
         else:
-            lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS = 0, 0
+            lcewarp_device.LANES_MAX_ROWS = 0
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
         multigrid.MultigridPreconditioner.__init__ = patched
@@ -70,7 +70,7 @@ def main():
             levels = solver.multigrid.level_sizes
         finally:
             multigrid.MultigridPreconditioner.__init__ = init
-            lcewarp_device.LANES_MAX_ROWS, multigrid.CHILD_THREADS_BELOW_PAIRS = defaults
+            lcewarp_device.LANES_MAX_ROWS = default_lanes
         rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
                      "row lanes": "yes" if lanes else "no",
                      "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",

@@ -63,12 +63,10 @@ def instrument(solver, device):
 
 
 def enable_lanes() -> None:
-    """The small-mesh CUDA kernels at the sizes they are meant for (off by default until measured)."""
+    """The small-mesh CUDA row-lanes kernels at the size they are meant for (off by default until measured)."""
     import lcewarp.device
-    import lcewarp.multigrid
 
     lcewarp.device.LANES_MAX_ROWS = 131072
-    lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS = 100_000
 
 
 def peers_case(device):
@@ -105,8 +103,7 @@ def main():
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--lanes", action="store_true",
-                   help="CUDA: the row-lanes kernels up to 131,072 rows and octant threads for the first coarse operator "
-                        "below 100,000 pairs (lcewarp.device.LANES_MAX_ROWS, lcewarp.multigrid.CHILD_THREADS_BELOW_PAIRS)")
+                   help="CUDA: the row-lanes kernels up to 131,072 rows (lcewarp.device.LANES_MAX_ROWS)")
     a = p.parse_args()
     if a.lanes:
         enable_lanes()

@@ -16,87 +16,6 @@ from .hyperelastic import MaterialParams
 wp.set_module_options({"max_unroll": 1})
 
 
-@wp.func
-def child_block(
-    director: wp.array(dtype=wp.vec3d),
-    mat: MaterialParams,
-    terms: wp.array2d(dtype=GaussPointTerms),
-    hexes: wp.array2d(dtype=wp.int32),
-    fixed: wp.array(dtype=wp.vec3d),
-    e: int,
-    o: int,
-    A: int,
-    B: int,
-) -> wp.mat33d:
-    """Fine element e's share (it lies in octant o of its coarse cell) of block (A, B) of the
-    coarse cell's P^T K P, fine constraints cut (see coarse_cell_stiffness)."""
-    blk = wp.mat33d()
-    so = hex_corner_sign(o)
-    n = director[e]
-    moduli = mean_dilatation_moduli(terms, e, mat)
-    constrained = int(0)
-    for a in range(8):
-        m = fixed[hexes[e, a]]
-        if m[0] + m[1] + m[2] > ZERO:
-            constrained = 1
-    GvA = wp.vec3d()
-    GvB = wp.vec3d()
-    for g in range(8):
-        t = terms[e, g]
-        xi = gauss_point(g)
-        zeta = HALF * (xi + so)  # the Gauss point in the coarse cell's reference coordinates
-        if constrained == 0:
-            gA = t.shape_map @ (HALF * shape_grad_ref(A, zeta))
-            gB = t.shape_map @ (HALF * shape_grad_ref(B, zeta))
-            blk += gauss_point_block(t, gA, gB, n, moduli[0])
-            GvA += t.weights[6] * (t.cof @ gA)
-            GvB += t.weights[6] * (t.cof @ gB)
-        else:
-            # Row c of rA: sum_a w_aA free_a,c dN_a/dxi, w_aA = N_A at fine corner a.
-            rA = wp.mat33d()
-            rB = wp.mat33d()
-            for a in range(8):
-                free = wp.vec3d(ONE, ONE, ONE) - fixed[hexes[e, a]]
-                corner = HALF * (hex_corner_sign(a) + so)
-                ga = shape_grad_ref(a, xi)
-                wA = shape_value(A, corner)
-                wB = shape_value(B, corner)
-                for c in range(3):
-                    rA[c] = rA[c] + (wA * free[c]) * ga
-                    rB[c] = rB[c] + (wB * free[c]) * ga
-            for c in range(3):
-                GvA[c] = GvA[c] + t.weights[6] * (t.cof @ (t.shape_map @ rA[c]))[c]
-                GvB[c] = GvB[c] + t.weights[6] * (t.cof @ (t.shape_map @ rB[c]))[c]
-            for c1 in range(3):
-                gA = t.shape_map @ rA[c1]
-                for c2 in range(3):
-                    gB = t.shape_map @ rB[c2]
-                    blk[c1, c2] = blk[c1, c2] + gauss_point_block(t, gA, gB, n, moduli[0])[c1, c2]
-    return blk + moduli[1] * wp.outer(GvA, GvB)
-
-
-@wp.func
-def add_coarse_block(
-    coarse_hexes: wp.array2d(dtype=wp.int32),
-    coarse_fixed: wp.array(dtype=wp.vec3d),
-    coarse_element_blocks: wp.array2d(dtype=wp.int32),
-    C: int,
-    A: int,
-    B: int,
-    blk: wp.mat33d,
-    coarse_values: wp.array(dtype=Any),
-):
-    """Add block (A, B) of coarse cell C with the coarse constrained components cut (their rows
-    and columns of the coarse operator are zero)."""
-    freeA = wp.vec3d(ONE, ONE, ONE) - coarse_fixed[coarse_hexes[C, A]]
-    freeB = wp.vec3d(ONE, ONE, ONE) - coarse_fixed[coarse_hexes[C, B]]
-    cut = wp.mat33d()
-    for c1 in range(3):
-        for c2 in range(3):
-            cut[c1, c2] = blk[c1, c2] * freeA[c1] * freeB[c2]
-    add_block_pair(coarse_values, coarse_element_blocks, C, A, B, cut)
-
-
 @wp.kernel(enable_backward=False)
 def coarse_cell_stiffness(
     director: wp.array(dtype=wp.vec3d),
@@ -124,44 +43,62 @@ def coarse_cell_stiffness(
     tid = wp.tid()
     C = tid // 36
     ab = upper_pair(tid - 36 * C)
+    A = ab[0]
+    B = ab[1]
     blk = wp.mat33d()
     for o in range(8):
         e = cell_children[C, o]
-        if e >= 0:
-            blk += child_block(director, mat, terms, hexes, fixed, e, o, ab[0], ab[1])
-    add_coarse_block(coarse_hexes, coarse_fixed, coarse_element_blocks, C, ab[0], ab[1], blk, coarse_values)
+        if e < 0:
+            continue
+        so = hex_corner_sign(o)
+        n = director[e]
+        moduli = mean_dilatation_moduli(terms, e, mat)
+        constrained = int(0)
+        for a in range(8):
+            m = fixed[hexes[e, a]]
+            if m[0] + m[1] + m[2] > ZERO:
+                constrained = 1
+        GvA = wp.vec3d()
+        GvB = wp.vec3d()
+        for g in range(8):
+            t = terms[e, g]
+            xi = gauss_point(g)
+            zeta = HALF * (xi + so)  # the Gauss point in the coarse cell's reference coordinates
+            if constrained == 0:
+                gA = t.shape_map @ (HALF * shape_grad_ref(A, zeta))
+                gB = t.shape_map @ (HALF * shape_grad_ref(B, zeta))
+                blk += gauss_point_block(t, gA, gB, n, moduli[0])
+                GvA += t.weights[6] * (t.cof @ gA)
+                GvB += t.weights[6] * (t.cof @ gB)
+            else:
+                # Row c of rA: sum_a w_aA free_a,c dN_a/dxi, w_aA = N_A at fine corner a.
+                rA = wp.mat33d()
+                rB = wp.mat33d()
+                for a in range(8):
+                    free = wp.vec3d(ONE, ONE, ONE) - fixed[hexes[e, a]]
+                    corner = HALF * (hex_corner_sign(a) + so)
+                    ga = shape_grad_ref(a, xi)
+                    wA = shape_value(A, corner)
+                    wB = shape_value(B, corner)
+                    for c in range(3):
+                        rA[c] = rA[c] + (wA * free[c]) * ga
+                        rB[c] = rB[c] + (wB * free[c]) * ga
+                for c in range(3):
+                    GvA[c] = GvA[c] + t.weights[6] * (t.cof @ (t.shape_map @ rA[c]))[c]
+                    GvB[c] = GvB[c] + t.weights[6] * (t.cof @ (t.shape_map @ rB[c]))[c]
+                for c1 in range(3):
+                    gA = t.shape_map @ rA[c1]
+                    for c2 in range(3):
+                        gB = t.shape_map @ rB[c2]
+                        blk[c1, c2] = blk[c1, c2] + gauss_point_block(t, gA, gB, n, moduli[0])[c1, c2]
+        blk += moduli[1] * wp.outer(GvA, GvB)
+    # Coarse constrained components are cut too (their rows and columns of the coarse operator are zero).
+    freeA = wp.vec3d(ONE, ONE, ONE) - coarse_fixed[coarse_hexes[C, A]]
+    freeB = wp.vec3d(ONE, ONE, ONE) - coarse_fixed[coarse_hexes[C, B]]
+    for c1 in range(3):
+        for c2 in range(3):
+            blk[c1, c2] = blk[c1, c2] * freeA[c1] * freeB[c2]
+    add_block_pair(coarse_values, coarse_element_blocks, C, A, B, blk)
 
 
 overload_block_types(coarse_cell_stiffness, "coarse_values")
-
-
-@wp.kernel(enable_backward=False)
-def coarse_cell_stiffness_children(
-    director: wp.array(dtype=wp.vec3d),
-    mat: MaterialParams,
-    terms: wp.array2d(dtype=GaussPointTerms),
-    hexes: wp.array2d(dtype=wp.int32),
-    fixed: wp.array(dtype=wp.vec3d),
-    cell_children: wp.array2d(dtype=wp.int32),
-    coarse_hexes: wp.array2d(dtype=wp.int32),
-    coarse_fixed: wp.array(dtype=wp.vec3d),
-    coarse_element_blocks: wp.array2d(dtype=wp.int32),
-    coarse_values: wp.array(dtype=Any),
-):
-    """coarse_cell_stiffness with a thread per (coarse cell, corner pair, octant): 8x the threads
-    and 8x the atomic adds, for meshes too small to fill a GPU with a thread per pair (one post:
-    625 coarse cells, 22,500 pairs, each thread's 64 Gauss point blocks in a row)."""
-    tid = wp.tid()
-    C = tid // 288
-    rest = tid - 288 * C
-    pair = rest // 8
-    o = rest - 8 * pair
-    e = cell_children[C, o]
-    if e < 0:
-        return
-    ab = upper_pair(pair)
-    blk = child_block(director, mat, terms, hexes, fixed, e, o, ab[0], ab[1])
-    add_coarse_block(coarse_hexes, coarse_fixed, coarse_element_blocks, C, ab[0], ab[1], blk, coarse_values)
-
-
-overload_block_types(coarse_cell_stiffness_children, "coarse_values")

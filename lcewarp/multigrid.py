@@ -164,14 +164,6 @@ class Level:
     transpose: object = None  # (k > 0) block index of (j, i) for each stored block (i, j)
 
 
-# CUDA: below this many (coarse cell, corner pair) threads the first coarse operator takes a thread
-# per octant too (kernels/coarsening.py coarse_cell_stiffness_children; the same blocks, tested on
-# every device): one post's 22,500 pairs each compute their 64 Gauss point blocks in a row on a
-# mostly idle GPU. The value meant is 100,000; 0 (off) until measured on a GPU, like
-# lcewarp.device.LANES_MAX_ROWS.
-CHILD_THREADS_BELOW_PAIRS = 0
-
-
 class MultigridPreconditioner:
     """V-cycle preconditioner for an :class:`EquilibriumSolver` (see module docstring).
 
@@ -256,10 +248,7 @@ class MultigridPreconditioner:
             lv.values.zero_()
             if k == 1 and self.galerkin == "elements":
                 m, cm, solver = fine.model, lv.model, self.solver
-                # A thread per (cell, pair), or on a small mesh per (cell, pair, octant) to fill the GPU.
-                children = wp.get_device(dev).is_cuda and cm.element_count * 36 < CHILD_THREADS_BELOW_PAIRS
-                wp.launch(coarsening.coarse_cell_stiffness_children if children else coarsening.coarse_cell_stiffness,
-                          dim=cm.element_count * (288 if children else 36),
+                wp.launch(coarsening.coarse_cell_stiffness, dim=cm.element_count * 36,
                           inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes,
                                   cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
             else:

@@ -499,32 +499,6 @@ def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(dev
     assert its_mg < 0.25 * its
 
 
-def test_first_coarse_operator_by_octant_threads_equals_by_pair_threads(device):
-    """Small meshes on CUDA build the first coarse operator with a thread per (cell, pair, octant)
-    (coarse_cell_stiffness_children) instead of per (cell, pair): the same blocks to round-off,
-    on a bent, activated post with a clamped base (the constrained-element branch)."""
-    from lcewarp.kernels import coarsening
-    from lcewarp.multigrid import MultigridPreconditioner
-
-    model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
-    x = model.mesh.rest_positions[:, 0]
-    state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0))
-    solver.assemble_hessian(state.positions, state.trans_fraction)
-    mg = MultigridPreconditioner(solver, galerkin="elements")
-    m, lv = model, mg.levels[1]
-    cm = lv.model
-    blocks = []
-    for kernel, per_cell in ((coarsening.coarse_cell_stiffness, 36), (coarsening.coarse_cell_stiffness_children, 288)):
-        values = wp.zeros_like(lv.values)
-        wp.launch(kernel, dim=cm.element_count * per_cell,
-                  inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes, cm.fixed,
-                          cm.element_blocks], outputs=[values], device=device)
-        blocks.append(values.numpy())
-    scale = np.abs(blocks[0]).max()
-    assert scale > 0
-    assert np.abs(blocks[0] - blocks[1]).max() < 1e-12 * scale
-
-
 def _dense_bsr(row_length, columns, values, n):
     from lcewarp.topology import stored_blocks
 
