@@ -462,6 +462,10 @@ def _march_kernel(stage: int, name: str):
         previous = int(-1)
         exit_face = int(-1)
         left_own_box = int(0)
+        # A hex whose exit test found no exit (home): its face neighbours are tried in turn (probe).
+        home = int(-1)
+        home_previous = int(-1)
+        probe = int(0)
         while steps + queries < MAX_MARCH_STEPS and depth < max_optical_depth:
             # Through material, hex by hex, until the ray leaves it. Marching in an inner loop keeps
             # the rays of a GPU warp together: they cast into the BVH at the same time afterwards,
@@ -474,10 +478,30 @@ def _march_kernel(stage: int, name: str):
                 hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
                 t = hit[0]
                 if t < 0.0:
-                    element = -1  # degenerate crossing: continue from here as if outside
-                    previous = -1
-                    stalls += 1
+                    # No exit: the ray left the hex through a face it runs along (on a deformed
+                    # mesh a face warped across the ray within float32), so it is in a neighbour
+                    # there: try them, each through this same exit test (one copy of it keeps the
+                    # kernel's registers). Sent on as if in air, the ray would skip the rest of its
+                    # material (5 % of the interior nodes of a 16-post array after one lit second,
+                    # up to 0.54 I0 too much light).
+                    if home < 0:
+                        home = element
+                        home_previous = previous
+                        probe = int(0)
+                    element = int(-1)
+                    while probe < 6 and element < 0:
+                        candidate = face_neighbors[home, probe]
+                        probe += 1
+                        if candidate >= 0 and candidate != home_previous:
+                            element = candidate
+                    if element >= 0:
+                        previous = home
+                    else:
+                        home = int(-1)
+                        previous = int(-1)  # degenerate crossing: continue from here as if outside
+                        stalls += 1
                 else:
+                    home = int(-1)
                     depth += attenuation[element] * wp.float64(t)
                     p = p + t * w
                     steps += 1

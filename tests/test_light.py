@@ -259,6 +259,32 @@ def test_grazing_and_axial_light_are_finite_and_continuous(device):
     assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-6)
 
 
+@pytest.mark.parametrize("transport", ["march", "surface_march"])
+@pytest.mark.parametrize("self_shadowing", [False, True])
+def test_light_inside_a_post_is_continuous_under_a_tiny_deformation(device, rng, transport, self_shadowing):
+    """A horizontal lamp pair along the voxel lattice (the array runs' light) sends every ray along
+    the faces between hex layers. Moving the nodes by 1e-4 um warps those faces within float32 of
+    the rays; the light inside the posts must move by round-off, not jump (a ray the exit test lost
+    there was once sent on as if in air: skipping the rest of its post, it gave 5 % of the interior
+    nodes of a 16-post array up to 0.54 I0 too much light after one lit second). Boundary nodes of
+    faces the light grazes are left out: there the side a ray runs on is decided by the deformation."""
+    model = post(device, height=45.0, centers=((0.0, 0.0), (-45.0, 2.0)))
+    lights = lamp_pair((1.0, 0.0, 0.0), 1.0)
+    rest = model.mesh.rest_positions
+    state = State(model)
+    depths = []
+    for positions in (rest, rest + 1e-4 * rng.standard_normal(rest.shape) * (1 - model.fixed_mask)):
+        state.positions.assign(positions)
+        lt = LightTransport(model, lights, self_shadowing=self_shadowing, transport=transport)
+        lt.optical_depths(state, [0, 1])
+        depths.append(np.stack([d.numpy() for d in lt.optical_depth]))
+    interior = np.ones(model.node_count, dtype=bool)
+    interior[np.unique(model.mesh.boundary_quads)] = False
+    light_change = np.abs(np.exp(-depths[1]) - np.exp(-depths[0]))[:, interior]
+    assert interior.sum() > 100
+    assert light_change.max() < 1e-3
+
+
 def test_lights_reject_bad_input():
     with pytest.raises(ValueError, match="direction"):
         DirectionalLight((0.0, 0.0, 0.0), 10.0)
