@@ -647,8 +647,9 @@ def galerkin_rows(
     """The upper triangle (J >= I) of row I = first + tid of coarse_values += P^T A P
     (coarse_values zeroed before): the thread gathers over the fine nodes i of column I of P
     (restrict_*, as linalg.restrict takes them) and their stored blocks (i, j), and adds
-    w_iI A_ij w_jJ into (I, J) for every parent J >= I of j. Each thread writes only its own row:
-    no atomics, the same sums on every run, and the CPU can split the rows between threads. The
+    w_iI A_ij w_jJ into (I, J) for every parent J >= I of j. Each thread writes only its own row,
+    in a fixed order: the same sums on every run, and the CPU can split the rows between threads
+    (galerkin_fine_node's atomic add meets no other thread here; it serves the lanes twin). The
     product is symmetric: mirror_lower_blocks fills the lower triangle after it, for half the
     arithmetic (the peers' post, first coarse level, one CPU thread: 29 -> 21 ms).
 
