@@ -62,11 +62,14 @@ class SimulationSection(_Section):
     # Light transport (lcewarp/light.py): every node's ray marched hex by hex to the light (exact path
     # lengths); the surface march (rays marched to the light from the lit surface nodes only; the
     # others march through their own structure and take the light arriving at its surface,
-    # interpolated on the face: 3-5x faster at 100-400 posts on the CPU); or SPEC's upstream recursion.
+    # interpolated on the face: 3-5x faster at 100-400 posts on the CPU, 2x on an H100, tips within
+    # 0.003-0.006 um of the march's; the default, and the march itself where no BVH is needed); or
+    # SPEC's upstream recursion.
     light_transport: Literal["march", "surface_march", "recursion"] = "surface_march"
     # A ray stops once the light it would carry is below this fraction of the incident intensity
     # (optical depth ln(1/light_cutoff)): a node deeper in shadow gets less than light_cutoff * I0.
-    # 1e-11 (depth 25) changes no result; 1e-6 (depth 14) saves ~10% of the march, 1e-5 ~20%.
+    # 1e-11 (depth 25) changes no result; 1e-6 (depth 14) saves ~10% of the march, 1e-5 ~20% (36% of
+    # the surface march at 400 posts on an H100) and moves no tip by 1e-4 um: the default.
     light_cutoff: Annotated[float, Field(gt=0, le=1e-2)] = 1e-5
     # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.
     temperature_schedule: list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None = None
