@@ -32,7 +32,7 @@ import warp as wp  # noqa: E402
 from common import device_line, print_table, setup  # noqa: E402
 
 from lcewarp.runner import build  # noqa: E402
-from lcewarp.scene import load_scene  # noqa: E402
+from lcewarp.scene import SimulationSection, load_scene  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 
@@ -135,7 +135,8 @@ def main():
     p.add_argument("--rtol", type=float, default=1e-6, help="equilibrium residual (the showcase scene uses 1e-4)")
     p.add_argument("--stiffness-precision", default="float64", choices=["float64", "float32"],
                    help="storage of the stiffness blocks (half the traffic of every matrix product in float32)")
-    p.add_argument("--light-transport", default="march", choices=["march", "surface_march", "recursion"])
+    p.add_argument("--light-transport", default=SimulationSection.model_fields["light_transport"].default,
+                   choices=["march", "surface_march", "recursion"], help="default: a scene's")
     p.add_argument("--steps", type=int, default=5, help="timed steps (each of the two passes)")
     p.add_argument("--warmup", type=int, default=2, help="untimed steps first")
     a = p.parse_args()

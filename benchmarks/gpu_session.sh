@@ -111,7 +111,7 @@ lightdiag)
   # The run's light (circular posts, horizontal lamp, fresh material, self-shadowing off) step by
   # step with its ray lengths, then bench_light moved towards it one setting at a time. Session 5
   # found with it the grazing rays caught in zero-length cycles (563 ms instead of 29 ms on an H100).
-  T=200 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
+  T=200 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport march --light-cutoff 1e-11
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march --direction 1 0 0 --fresh --shape circle --no-self-shadowing
@@ -136,7 +136,7 @@ light400)
   T=120 run python3 benchmarks/bench_light.py $light --light-cutoffs 1e-11,1e-6,1e-5
   T=90 run python3 benchmarks/bench_light.py $light --bvh lbvh
   T=90 run python3 benchmarks/bench_light.py --device cuda --posts 400 --transports march
-  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
+  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport march --light-cutoff 1e-11
   T=60 run python3 benchmarks/bvh_check.py --device cuda
   T=150 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
   ;;
@@ -146,7 +146,7 @@ first)
   T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
   peer_runs "$3" 90
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
-  T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1
+  T=80 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport march
   T=50 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=30 run python3 benchmarks/bvh_check.py --device cuda
   ;;

@@ -24,7 +24,7 @@ from bench_arrays import array_scene  # noqa: E402
 from common import device_line, setup  # noqa: E402
 
 from lcewarp.runner import build  # noqa: E402
-from lcewarp.scene import load_scene  # noqa: E402
+from lcewarp.scene import SimulationSection, load_scene  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 
@@ -34,7 +34,8 @@ def main():
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--steps", type=int, default=3)
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
-    p.add_argument("--transport", default="march", help="simulation.light_transport (march, surface_march, recursion)")
+    p.add_argument("--transport", default=SimulationSection.model_fields["light_transport"].default,
+                   help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
     a = p.parse_args()
     device = setup(a.device)
