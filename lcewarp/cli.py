@@ -28,7 +28,11 @@ def _run(args) -> int:
     print(f"  ran: {ran}" + (f"; not run: {skipped}" if skipped else ""))
     sim = scene.simulation
     if sim.model == "fem":
-        print(f"  methods: light transport {sim.light_transport} (cutoff {sim.light_cutoff:g} I0), coupling {sim.coupling}, "
+        transport = sim.light_transport
+        shadows = any(result.effects.get(k, {}).get("ran") for k in ("inter_shadowing", "self_shadowing"))
+        if transport == "surface_march" and not shadows:
+            transport += " = the march (no shadowing to follow)"
+        print(f"  methods: light transport {transport}, cutoff {sim.light_cutoff:g} I0, coupling {sim.coupling}, "
               f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}")
     log = result.log
     if log is not None and log.mechanics_solves:
