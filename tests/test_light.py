@@ -259,7 +259,10 @@ def test_grazing_and_axial_light_are_finite_and_continuous(device):
     assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-6)
 
 
-@pytest.mark.parametrize("transport", ["march", "surface_march"])
+@pytest.mark.parametrize("transport", ["march", "surface_march",
+                                       pytest.param("recursion", marks=pytest.mark.xfail(strict=True, reason=(
+                                           "known: the recursion's first-hex exit follows faces warped across the "
+                                           "ray, ~10 % of interior nodes jump by up to 1 I0 (session 10)")))])
 @pytest.mark.parametrize("self_shadowing", [False, True])
 def test_light_inside_a_post_is_continuous_under_a_tiny_deformation(device, rng, transport, self_shadowing):
     """A horizontal lamp pair along the voxel lattice (the array runs' light) sends every ray along
