@@ -66,7 +66,7 @@ def enable_lanes() -> None:
     """The small-mesh CUDA row-lanes kernels at the size they are meant for (off by default until measured)."""
     import lcewarp.device
 
-    lcewarp.device.LANES_MAX_ROWS = 131072
+    lcewarp.device.LANES_MAX_ROWS = lcewarp.device.LANES_MEANT_ROWS
 
 
 def peers_case(device):
@@ -103,7 +103,7 @@ def main():
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--lanes", action="store_true",
-                   help="CUDA: the row-lanes kernels up to 131,072 rows (lcewarp.device.LANES_MAX_ROWS)")
+                   help="CUDA: the row-lanes kernels up to lcewarp.device.LANES_MEANT_ROWS rows (LANES_MAX_ROWS is 0 by default)")
     a = p.parse_args()
     if a.lanes:
         enable_lanes()

@@ -413,6 +413,16 @@ def prolong_add(
     fine[i] = base[i] + free_part(s, fine_fixed[i])
 
 
+@wp.func
+def dense_node_term(inverses: wp.array3d(dtype=wp.float64), s: int, row: int, k: int, rk: wp.vec3d) -> wp.vec3d:
+    """Rows row..row + 2 of structure s's dense inverse times node k's 3 entries rk."""
+    out = wp.vec3d()
+    for c in range(3):
+        j = 3 * k + c
+        out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
+    return out
+
+
 @wp.kernel(enable_backward=False)
 def dense_block_solve(
     r: wp.array(dtype=wp.vec3d),
@@ -431,10 +441,7 @@ def dense_block_solve(
     row = 3 * (i - n0)
     out = wp.vec3d()
     for k in range(node_count[s]):
-        rk = r[n0 + k]
-        for c in range(3):
-            j = 3 * k + c
-            out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
+        out += dense_node_term(inverses, s, row, k, r[n0 + k])
     e[i] = out
 
 
@@ -457,10 +464,7 @@ def dense_block_solve_lanes(
     row = 3 * (i - n0)
     out = wp.vec3d()
     for k in range(lane, node_count[s], ROW_LANES):
-        rk = r[n0 + k]
-        for c in range(3):
-            j = 3 * k + c
-            out += wp.vec3d(inverses[s, row, j], inverses[s, row + 1, j], inverses[s, row + 2, j]) * rk[c]
+        out += dense_node_term(inverses, s, row, k, r[n0 + k])
     total = wp.tile_sum(wp.tile(out, preserve_type=True))[0]
     if lane == 0:
         e[i] = total

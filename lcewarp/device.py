@@ -9,6 +9,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
+from lcewarp.kernels.linalg import ROW_LANES
+
 _initialized = False
 
 
@@ -170,10 +172,11 @@ MIN_ROWS_PER_THREAD = 16384
 # per warp: below ~10 posts a thread per row leaves most of the GPU idle and the kernel waits on
 # each thread's chain of dependent loads (one post on an H100: ~17 us per V-cycle kernel); above
 # it the thread-per-row kernels read the slot-major blocks coalesced, near the copy bandwidth
-# (100 posts: 78 %). The value meant is 131,072 rows; it stays 0 (off) until the twins have run on
-# a GPU: session 10 built them (they compile for sm_90, and tests/test_mechanics.py compares each
-# with its thread-per-row kernel on CUDA) but had no device time left to run that test. The next
-# GPU session: `gpu_session.sh last` (the test, then profile_newton.py --lanes beside the default).
+# (100 posts: 78 %). The size meant is LANES_MEANT_ROWS; it stays 0 (off) until the twins have run
+# on a GPU: session 10 built them (they compile for sm_90, and tests/test_mechanics.py compares
+# each with its thread-per-row kernel on CUDA) but had no device time left to run that test. The
+# next GPU session: `gpu_session.sh last` (the test, then profile_newton.py --lanes beside the default).
+LANES_MEANT_ROWS = 131072
 LANES_MAX_ROWS = 0
 
 
@@ -187,8 +190,6 @@ def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows
     launches instead for up to LANES_MAX_ROWS rows."""
     if wp.get_device(device).is_cuda:
         if lanes is not None and rows <= LANES_MAX_ROWS:
-            from lcewarp.kernels.linalg import ROW_LANES
-
             wp.launch(lanes, dim=(rows, ROW_LANES), inputs=inputs + [0], outputs=outputs, device=device, block_dim=ROW_LANES)
             return
         wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
