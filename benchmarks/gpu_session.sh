@@ -27,6 +27,10 @@
 #   bash benchmarks/gpu_session.sh open2 OUT         # call 2 of 2 (~9 min): the CUDA mechanics tests, light in the run with the
 #                                                    # surface march, the 16-post string study on CUDA
 #   bash benchmarks/gpu_session.sh last OUT          # onepost's first half (~3 min)
+#   bash benchmarks/gpu_session.sh lanes OUT PEERS   # the peers on one card, the row lanes' crossover by size, the dancing
+#                                                    # post's study on CUDA, ~7 min
+#   bash benchmarks/gpu_session.sh streams OUT       # the lamp pair's lights on their own streams, light in a run, the row lanes'
+#                                                    # threshold, ~4 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -195,7 +199,7 @@ last)
   # off by default until this has run), the run's light at cutoff 1e-5.
   T=60 run python3 -m pytest -q -p no:cacheprovider tests/test_mechanics.py -k "lane or cuda"
   T=35 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
-  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --lanes
+  T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5 --no-lanes
   T=45 run python3 benchmarks/profile_newton.py --device cuda --case peers --repeats 5
   T=60 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --light-cutoff 1e-5
   ;;
@@ -216,6 +220,26 @@ lightprofile)
   T=240 run python3 benchmarks/light_profile.py --device cuda --posts 400
   T=60 run python3 benchmarks/bvh_check.py --device cuda
   T=120 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda"
+  ;;
+lanes)
+  # Session 11, with the row lanes on by default: the peers on one card (issue 7's 10x), the lanes'
+  # crossover by mesh size, and the dancing post's study on CUDA (~7 min).
+  T=60 run python3 benchmarks/bench_peers.py --device cuda --n 10 --repeats 3
+  peer_runs "$3" 120
+  T=200 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 4 16 36 100 --preconditioners multigrid \
+    --lanes-max-rows 0,131072,100000000
+  T=150 run timeout -s INT 140 python3 -m lcewarp study scenes/default.toml --device cuda \
+    --knobs voxel,dt,rtol,coupling --set simulation.duration=30.0 --out "$out/study-dancing"
+  ;;
+streams)
+  # Session 11: the lights of a lamp pair on streams of their own (the light's tails overlap), the
+  # run's light at the default cutoff, and the row lanes at their measured threshold (~4 min).
+  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams"
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
+  T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
+    --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
+  T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 36 100 --preconditioners multigrid \
+    --lanes-max-rows 0,32768
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \

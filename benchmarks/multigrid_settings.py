@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from common import device_line, print_table, setup  # noqa: E402
-from profile_newton import enable_lanes, peers_case  # noqa: E402
+from profile_newton import peers_case  # noqa: E402
 
 from lcewarp import device as lcewarp_device  # noqa: E402
 from lcewarp import multigrid  # noqa: E402
@@ -49,10 +49,7 @@ def main():
     rows = []
     default_lanes = lcewarp_device.LANES_MAX_ROWS
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
-        if lanes:
-            enable_lanes()
-        else:
-            lcewarp_device.LANES_MAX_ROWS = 0
+        lcewarp_device.LANES_MAX_ROWS = default_lanes if lanes else 0
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
         multigrid.MultigridPreconditioner.__init__ = patched

@@ -62,13 +62,6 @@ def instrument(solver, device):
     return totals
 
 
-def enable_lanes() -> None:
-    """The small-mesh CUDA row-lanes kernels at the size they are meant for (off by default until measured)."""
-    import lcewarp.device
-
-    lcewarp.device.LANES_MAX_ROWS = lcewarp.device.LANES_MEANT_ROWS
-
-
 def peers_case(device):
     n, voxel = 10, 3.0
     mesh = build_hex_mesh([post_structure("square", n * voxel, 5 * n * voxel, voxel)])
@@ -102,11 +95,13 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--lanes", action="store_true",
-                   help="CUDA: the row-lanes kernels up to lcewarp.device.LANES_MEANT_ROWS rows (LANES_MAX_ROWS is 0 by default)")
+    p.add_argument("--no-lanes", action="store_true",
+                   help="CUDA: a thread per row everywhere (lcewarp.device.LANES_MAX_ROWS = 0), for an A/B of the row lanes")
     a = p.parse_args()
-    if a.lanes:
-        enable_lanes()
+    if a.no_lanes:
+        import lcewarp.device
+
+        lcewarp.device.LANES_MAX_ROWS = 0
     device = setup(a.device)
     print(device_line(device))
     solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)

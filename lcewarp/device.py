@@ -169,15 +169,15 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
 MIN_ROWS_PER_THREAD = 16384
 
 # On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/linalg.py ROW_LANES) runs a row
-# per warp: below ~10 posts a thread per row leaves most of the GPU idle and the kernel waits on
-# each thread's chain of dependent loads (one post on an H100: ~17 us per V-cycle kernel); above
-# it the thread-per-row kernels read the slot-major blocks coalesced, near the copy bandwidth
-# (100 posts: 78 %). The size meant is LANES_MEANT_ROWS; it stays 0 (off) until the twins have run
-# on a GPU: session 10 built them (they compile for sm_90, and tests/test_mechanics.py compares
-# each with its thread-per-row kernel on CUDA) but had no device time left to run that test. The
-# next GPU session: `gpu_session.sh last` (the test, then profile_newton.py --lanes beside the default).
-LANES_MEANT_ROWS = 131072
-LANES_MAX_ROWS = 0
+# per warp: on small meshes a thread per row leaves most of the GPU idle and each kernel waits on a
+# thread's chain of 27 dependent block loads; on large ones the thread-per-row kernels read the
+# slot-major blocks coalesced, near the copy bandwidth. Measured on an H100, warm multigrid solves
+# of bench_mechanics.py --lanes-max-rows (benchmarks/results/gpu-2026-12-14-session11.txt), ms with
+# the lanes off / on up to 131,072 rows / on everywhere: 1 post (6,171 rows) 31.5 / 12.6 / 17.7,
+# 4 posts 38.6 / 21.0 / 21.9, 16 posts (99k rows) 56.0 / 57.4 / 57.7, 36 posts 90.6 / 85.7 / 120,
+# 100 posts 197 / 219 / 328: they win up to ~30k rows (36 posts' first coarse level) and lose from
+# ~80k (100 posts' first coarse level). 0 turns them off (profile_newton.py --no-lanes).
+LANES_MAX_ROWS = 32768
 
 
 def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None, lanes=None) -> None:

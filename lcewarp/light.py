@@ -96,6 +96,19 @@ TRANSPORTS = ("march", "surface_march", "recursion")
 BOUNDS_CHUNK = 256
 
 
+class MarchScratch:
+    """A light's march buffers: its hexes and BVH casts per ray (path_steps, bvh_queries: what
+    the march costs), and for the surface march what its first stage gave each node
+    (outside_ready: kernels/optics.py NOT_MARCHED, OWN_RAY_MARCHED, OUTSIDE_MARCHED) and the light
+    arriving from outside there (outside_depth, optical depth), which the second stage reads."""
+
+    def __init__(self, n: int, surface: bool):
+        self.path_steps = wp.zeros(n, dtype=wp.int32)
+        self.bvh_queries = wp.zeros(n, dtype=wp.int32)
+        self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
+        self.outside_depth = wp.zeros(n if surface else 0, dtype=wp.float64)
+
+
 class LightTransport:
     """Intensity (mW/cm^2) at every node from every light, through the deformed mesh.
 
@@ -152,9 +165,6 @@ class LightTransport:
         with wp.ScopedDevice(model.device):
             self.attenuation = wp.zeros(e, dtype=wp.float64)
             self.optical_depth = [wp.zeros(n, dtype=wp.float64) for _ in self.lights]
-            # The last march's hexes and BVH casts per ray (its cost; see benchmarks/light_profile.py).
-            self.path_steps = wp.zeros(n, dtype=wp.int32)
-            self.bvh_queries = wp.zeros(n, dtype=wp.int32)
             # float32 deformed positions: what the ray march and the BVH work on.
             self.points = wp.zeros(n, dtype=wp.vec3)
             wp.launch(optics.boundary_points_f32, dim=n, inputs=[model.rest_positions], outputs=[self.points])
@@ -177,15 +187,18 @@ class LightTransport:
             self.structure_lower = wp.zeros(structures, dtype=wp.vec3)
             self.structure_upper = wp.zeros(structures, dtype=wp.vec3)
             self.structure_isolated = wp.zeros(structures, dtype=wp.int32)
-            # The surface march's first stage: what it gave each node (kernels/optics.py NOT_MARCHED,
-            # OWN_RAY_MARCHED, OUTSIDE_MARCHED), read by the second.
             # Without a BVH no ray goes beyond its structure's surface: the surface march is then
             # the march, run as one stage.
             surface = transport == "surface_march" and self.bvh is not None
             self.surface_stages = surface
-            self.outside_ready = wp.zeros(n if surface else 0, dtype=wp.int32)
-            # ... and the light arriving from outside at those nodes (optical depth).
-            self.outside_depth = wp.zeros(n if surface else 0, dtype=wp.float64)
+            # On CUDA the lights march at once, each on a stream of its own: a march ends with a
+            # tail of a few long rays (grazing ones that cross a whole row of posts), during which
+            # the other light's rays fill the idle GPU. Each light then needs its own scratch.
+            self.concurrent = (wp.get_device(model.device).is_cuda and len(self.lights) > 1
+                               and transport != "recursion")
+            self._scratch = [MarchScratch(n, surface) for _ in range(len(self.lights) if self.concurrent else 1)]
+            self._streams = ([wp.Stream(model.device) for _ in self.lights] if self.concurrent else [])
+            self._last_marched = 0
             self._all_nodes = wp.zeros(0, dtype=wp.int32)
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
         # starts in air are marched).
@@ -216,6 +229,24 @@ class LightTransport:
                           wp.vec3(*light.toward_light)], outputs=[in_air], device=m.device)
         order = np.argsort(-in_air.numpy(), kind="stable")
         return wp.array(boundary[order], dtype=wp.int32, device=m.device)
+
+    def _scratch_of(self, k: int) -> "MarchScratch":
+        return self._scratch[k if self.concurrent else 0]
+
+    @property
+    def path_steps(self) -> wp.array:
+        """Hexes per ray of the last light marched (its cost; see benchmarks/light_profile.py)."""
+        return self._scratch_of(self._last_marched).path_steps
+
+    @property
+    def bvh_queries(self) -> wp.array:
+        """BVH casts per ray of the last light marched."""
+        return self._scratch_of(self._last_marched).bvh_queries
+
+    @property
+    def outside_ready(self) -> wp.array:
+        """What the surface march's first stage gave each node for the last light marched."""
+        return self._scratch_of(self._last_marched).outside_ready
 
     def invalidate(self) -> None:
         """The shape or the chemistry changed: optical depths must be recomputed when next needed."""
@@ -252,13 +283,24 @@ class LightTransport:
         if not stale:
             return
         self._prepare(state)
-        for k in stale:
-            if self.transport == "recursion":
+        if self.transport == "recursion":
+            for k in stale:
                 self._solve_recursion(k)
                 self._fresh[k] = True
-                continue
-            self._march(k)
-            self.kernel_launches["march"] += 1
+            return
+        if self.concurrent and len(stale) > 1:
+            main = wp.get_stream(self.model.device)
+            for k in stale:
+                self._streams[k].wait_stream(main)  # after _prepare's refit and attenuation
+                with wp.ScopedStream(self._streams[k]):
+                    self._march(k)
+            for k in stale:
+                main.wait_stream(self._streams[k])
+        else:
+            for k in stale:
+                self._march(k)
+        self.kernel_launches["march"] += len(stale)
+        for k in stale:
             self._fresh[k] = True
 
     def _march(self, k: int) -> None:
@@ -274,6 +316,7 @@ class LightTransport:
         for kernel, stage, rows in stages:
             launch_rows(kernel, rows, self.march_inputs(k, stage=stage), self.march_outputs(k), m.device,
                         min_rows=MIN_RAYS_PER_THREAD)
+        self._last_marched = k
 
     def march_inputs(self, k: int, use_bvh: bool | None = None, stage: int = optics.EXACT_RAYS) -> list:
         """The inputs of kernels/optics.py march_optical_depth (or a surface-march stage's kernel)
@@ -292,7 +335,8 @@ class LightTransport:
 
     def march_outputs(self, k: int) -> list:
         """The outputs of march_optical_depth for light k."""
-        return [self.optical_depth[k], self.path_steps, self.bvh_queries, self.outside_ready, self.outside_depth]
+        scratch = self._scratch_of(k)
+        return [self.optical_depth[k], scratch.path_steps, scratch.bvh_queries, scratch.outside_ready, scratch.outside_depth]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
         """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last

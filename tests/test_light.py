@@ -431,6 +431,26 @@ def test_light_cpu_and_cuda_agree(rng, transport):
     assert np.abs(out[0] - out[1]).max() < 1e-5
 
 
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
+@pytest.mark.parametrize("transport", ["march", "surface_march"])
+def test_lights_marched_on_their_own_streams_equal_one_after_another(rng, transport):
+    """On CUDA a lamp pair's two lights march concurrently, each on its own stream with its own
+    scratch: the depths must be those of marching them in turn, bit for bit (a shared buffer
+    would mix the lights' surface stages)."""
+    model = post("cuda:0", height=30.0, centers=((0.0, 0.0), (-36.0, 3.0)))
+    state = State(model, trans_fraction=rng.uniform(0.1, 1.0, model.node_count))
+    depths = {}
+    for concurrent in (True, False):
+        lt = LightTransport(model, lamp_pair((1.0, 0.0, 0.0), 1.0, half_angle=5.0), transport=transport)
+        assert lt.concurrent
+        lt.concurrent = concurrent
+        lt.optical_depths(state, [0, 1])
+        depths[concurrent] = [d.numpy() for d in lt.optical_depth]
+    assert not np.array_equal(depths[True][0], depths[True][1])  # the two lights differ
+    for a, b in zip(depths[True], depths[False]):
+        assert np.array_equal(a, b)
+
+
 # ---- SPEC's upstream recursion (the alternative transport; the march is the default) ----------
 
 @pytest.mark.parametrize("direction", [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, -1.0)])

@@ -327,8 +327,8 @@ def test_cpu_and_cuda_agree():
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
-    """On CUDA small meshes are to take a block row per warp (kernels/linalg.py ROW_LANES; off until
-    this test has passed on a GPU, lcewarp.device.LANES_MAX_ROWS): every "_lanes"
+    """On CUDA small meshes take a block row per warp (kernels/linalg.py ROW_LANES, up to
+    lcewarp.device.LANES_MAX_ROWS rows): every "_lanes"
     kernel gives its thread-per-row twin's rows to round-off, on every multigrid level of a bent,
     activated post (rows with constraints, coarse Galerkin rows and their products, the coarsest
     dense solve)."""
