@@ -236,6 +236,7 @@ streams)
   # run's light at the default cutoff, and the row lanes at their measured threshold (~4 min).
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams"
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
   T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 36 100 --preconditioners multigrid \

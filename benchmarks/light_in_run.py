@@ -37,6 +37,8 @@ def main():
     p.add_argument("--transport", default=SimulationSection.model_fields["light_transport"].default,
                    help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
+    p.add_argument("--one-light-at-a-time", action="store_true",
+                   help="CUDA: march the lights in turn on one stream (the A/B of LightTransport.concurrent)")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
@@ -49,6 +51,9 @@ def main():
         scene["simulation"]["light_cutoff"] = a.light_cutoff
     s = build(load_scene(scene), device)
     sim, light = s.simulation, s.simulation.light
+    if a.one_light_at_a_time:
+        light.concurrent = False
+    print(f"lights marched {'at once, a stream each' if light.concurrent else 'in turn'}")
     state = State(s.model)
     # Where long rays start: on a top face, a side face, or inside (the run's lamp is horizontal, so
     # a top-face node's ray runs in the plane of its post's top face).
