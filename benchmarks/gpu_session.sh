@@ -241,6 +241,8 @@ streams)
     --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
   T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 36 100 --preconditioners multigrid \
     --lanes-max-rows 0,32768
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5 --no-lanes
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
