@@ -225,6 +225,19 @@ def ray_starts_in_air(
 
 
 @wp.func
+def round_off_band(p: wp.vec3, normal: wp.vec3, w: wp.vec3, offset: float) -> float:
+    """Length (um) along the unit w over which a ray through p stays within float32 round-off of
+    a face with this normal: 4 ulps of p's largest coordinate over the sine of the angle between
+    ray and face (1 deg to a face 200 um from the origin: 5e-3 um), between offset and 1e4
+    offsets (a voxel; the ray is then within round-off of the face's plane all along it, where
+    which side it runs on is a tie)."""
+    scale = wp.max(wp.abs(p[0]), wp.max(wp.abs(p[1]), wp.abs(p[2]))) + 1.0
+    sine = wp.abs(wp.dot(normal, w)) / wp.max(wp.length(normal), 1.0e-30)
+    band = 4.0 * 1.1920929e-07 * scale / wp.max(sine, 1.0e-12)
+    return wp.clamp(band, offset, 1.0e4 * offset)
+
+
+@wp.func
 def box_exit(p: wp.vec3, w: wp.vec3, lower: wp.vec3, upper: wp.vec3) -> float:
     """Distance (um) along the unit w from p, inside the box [lower, upper], to where it leaves the box."""
     t = float(1.0e30)
@@ -538,7 +551,16 @@ def _march_kernel(stage: int, name: str):
             stalls = wp.where(q.t < offset, stalls + 1, 0)
             previous = -1
             same = triangle_structure[q.face] == node_structure[i]
-            if (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
+            # Only a face the ray crosses inwards is an entry (q.sign > 0: its outward normal faces
+            # against the ray). A back face is a face the ray has just left, met again because the
+            # exit test and the BVH's own test put the crossing a round-off apart. Entered, the hex
+            # let the ray out again at once, and the next cast met the face again, each cycle
+            # ~1e-3 um further: a horizontal lamp's ray along a row of posts (100 posts, after a
+            # lit step) took 131 casts, 123 of them such (on an H100 +3 ms per light). The ray is
+            # passed through, and on beyond that face's round-off band.
+            if q.sign <= 0.0:
+                p = p + round_off_band(p, q.normal, w, offset) * w
+            elif (same and self_shadowing != 0) or ((not same) and inter_shadowing != 0):
                 element = triangle_element[q.face]
         if wp.static(stage == SURFACE_RAYS):
             outside_depth[i] = depth
@@ -628,7 +650,9 @@ def upstream_system(
         # A ray leaving along the node's own face (grazing light) re-meets that face within
         # round-off: no light is shaded there, and linking to it would close a loop of weight 1.
         grazing = same and (q.t <= 10.0 * offset or t0 == i or t1 == i or t2 == i)
-        if not grazing and ((same and self_shadowing != 0) or ((not same) and inter_shadowing != 0)):
+        # A back face (q.sign <= 0) is no entry: met only within round-off of a face the ray left
+        # (see march_optical_depth).
+        if q.sign > 0.0 and not grazing and ((same and self_shadowing != 0) or ((not same) and inter_shadowing != 0)):
             upstream[i, 0] = t0
             upstream[i, 1] = t1
             upstream[i, 2] = t2

@@ -288,6 +288,33 @@ def test_light_inside_a_post_is_continuous_under_a_tiny_deformation(device, rng,
     assert light_change.max() < 1e-3
 
 
+@pytest.mark.parametrize("transport", ["march", "surface_march"])
+@pytest.mark.parametrize("half_angle", [1.0, 0.1, 0.02, 0.005])
+def test_light_and_its_cost_do_not_depend_on_where_the_posts_stand(device, transport, half_angle):
+    """Moving two posts 600 um from the origin changes neither their light nor, but for one cast,
+    the BVH casts a ray takes. There float32 rounds the point where a ray leaves a face at a
+    grazing angle into a band of up to a voxel (at 0.005 deg) in which the BVH's own test of that
+    face still sees the ray inside: the cast from it met the face from behind, and the march once
+    took that for an entry, re-entered the hex and left it again at once, a cast per ~1e-3 um
+    (100 posts, rays along a row of top faces: 131 casts, 123 of them such; here 4 against 2 at
+    1 deg). A back face is now passed, and its round-off band with it: one cast (the one extra
+    allowed)."""
+    light, casts = {}, {}
+    for y in (0.0, 600.0):
+        model = post(device, size=12.0, height=12.0, centers=((0.0, y), (-40.0, y + 1.0)))
+        lt = LightTransport(model, lamp_pair((1.0, 0.0, 0.0), 1.0, half_angle=half_angle), transport=transport)
+        state = State(model)
+        casts[y] = []
+        for k in range(2):
+            lt.invalidate()
+            lt.optical_depths(state, [k])
+            casts[y].append(lt.bvh_queries.numpy().copy())
+        light[y] = np.exp(-np.stack([d.numpy() for d in lt.optical_depth]))
+    assert np.abs(light[0.0] - light[600.0]).max() < 1e-5
+    for near, far in zip(casts[0.0], casts[600.0]):
+        assert (far - near).max() <= 1
+
+
 def test_lights_reject_bad_input():
     with pytest.raises(ValueError, match="direction"):
         DirectionalLight((0.0, 0.0, 0.0), 10.0)
