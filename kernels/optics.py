@@ -618,6 +618,20 @@ def upstream_system(
     element = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, w)
     if element >= 0:
         hit = element_exit(points, hexes, face_neighbors, element, p, ray, -1)
+        # A ray that leaves its first hex at once (t = 0: through a face a deformation warped
+        # across it, for light along the lattice) runs on in the hex across that face. Taken as
+        # starting in air, it had the full light, and every node downstream with it (up to 1 I0
+        # after a 1e-4 um deformation).
+        previous = int(-1)
+        for _ in range(4):
+            if hit[0] != 0.0:
+                break
+            neighbor = face_neighbors[element, int(hit[1])]
+            if neighbor < 0:
+                break
+            previous = element
+            element = neighbor
+            hit = element_exit(points, hexes, face_neighbors, element, p, ray, previous)
         t = hit[0]
         if t > 0.0:
             f = int(hit[1])

@@ -259,17 +259,16 @@ def test_grazing_and_axial_light_are_finite_and_continuous(device):
     assert np.allclose(axial, np.exp(-(30.0 - X[:, 2]) / L_B), atol=1e-6)
 
 
-@pytest.mark.parametrize("transport", ["march", "surface_march",
-                                       pytest.param("recursion", marks=pytest.mark.xfail(strict=True, reason=(
-                                           "known: the recursion's first-hex exit follows faces warped across the "
-                                           "ray, ~10 % of interior nodes jump by up to 1 I0 (session 10)")))])
+@pytest.mark.parametrize("transport", ["march", "surface_march", "recursion"])
 @pytest.mark.parametrize("self_shadowing", [False, True])
 def test_light_inside_a_post_is_continuous_under_a_tiny_deformation(device, rng, transport, self_shadowing):
     """A horizontal lamp pair along the voxel lattice (the array runs' light) sends every ray along
     the faces between hex layers. Moving the nodes by 1e-4 um warps those faces within float32 of
     the rays; the light inside the posts must move by round-off, not jump (a ray the exit test lost
     there was once sent on as if in air: skipping the rest of its post, it gave 5 % of the interior
-    nodes of a 16-post array up to 0.54 I0 too much light after one lit second). Boundary nodes of
+    nodes of a 16-post array up to 0.54 I0 too much light after one lit second; the recursion took
+    a ray leaving its first hex at once, through such a face, as starting in air: ~10 % of the
+    interior nodes up to 1 I0 off, until session 11). Boundary nodes of
     faces the light grazes are left out: there the side a ray runs on is decided by the deformation."""
     model = post(device, height=45.0, centers=((0.0, 0.0), (-45.0, 2.0)))
     lights = lamp_pair((1.0, 0.0, 0.0), 1.0)
