@@ -237,12 +237,12 @@ streams)
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams"
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
-  T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
-    --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
-  T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 36 100 --preconditioners multigrid \
-    --lanes-max-rows 0,32768
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5 --no-lanes
+  T=150 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 16 36 100 --preconditioners multigrid \
+    --lanes-max-rows 0,32768
+  T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
+    --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
