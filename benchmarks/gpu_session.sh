@@ -31,6 +31,7 @@
 #                                                    # post's study on CUDA, ~7 min
 #   bash benchmarks/gpu_session.sh streams OUT       # the lamp pair's lights on their own streams, light in a run, the row lanes'
 #                                                    # threshold, ~4 min
+#   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~4 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -243,6 +244,15 @@ streams)
     --lanes-max-rows 0,32768
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
+  ;;
+final)
+  # streams' most wanted first, for a short device call (~4 min): the run's light with this
+  # session's light fixes, the CUDA light tests, then the A/Bs.
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
+  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
+  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+  T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
