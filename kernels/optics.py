@@ -207,23 +207,6 @@ def first_element(
     return -1
 
 
-@wp.kernel(enable_backward=False)
-def ray_starts_in_air(
-    points: wp.array(dtype=wp.vec3),
-    hexes: wp.array2d(dtype=wp.int32),
-    node_element_offsets: wp.array(dtype=wp.int32),
-    node_elements: wp.array(dtype=wp.int32),
-    node_element_corner: wp.array(dtype=wp.int32),
-    nodes: wp.array(dtype=wp.int32),
-    toward_light: wp.vec3,
-    in_air: wp.array(dtype=wp.int32),
-):
-    """in_air[k] = 1 if the ray from node nodes[k] along toward_light starts in air."""
-    k = wp.tid()
-    e = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, nodes[k], toward_light)
-    in_air[k] = wp.where(e < 0, 1, 0)
-
-
 @wp.func
 def round_off_band(p: wp.vec3, normal: wp.vec3, w: wp.vec3, offset: float) -> float:
     """Length (um) along the unit w over which a ray through p stays within float32 round-off of
@@ -348,6 +331,32 @@ def on_lit_boundary_face(
                     if wp.dot(wp.cross(p2 - p0, p3 - p1), toward_light) > 0.0:
                         return 1
     return 0
+
+
+@wp.kernel(enable_backward=False)
+def surface_stage_marches(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    face_neighbors: wp.array2d(dtype=wp.int32),
+    node_element_offsets: wp.array(dtype=wp.int32),
+    node_elements: wp.array(dtype=wp.int32),
+    node_element_corner: wp.array(dtype=wp.int32),
+    nodes: wp.array(dtype=wp.int32),
+    toward_light: wp.vec3,
+    self_shadowing: int,
+    marched: wp.array(dtype=wp.int32),
+):
+    """marched[k] = 1 if the surface march's first stage (march_optical_depth, SURFACE_RAYS)
+    marches node nodes[k] at this shape: its ray starts in air, or without self-shadowing the
+    node is a corner of a face rays leave through."""
+    k = wp.tid()
+    i = nodes[k]
+    e = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, toward_light)
+    m = wp.where(e < 0, 1, 0)
+    if m == 0 and self_shadowing == 0:
+        m = on_lit_boundary_face(points, hexes, face_neighbors, node_element_offsets, node_elements, node_element_corner, i,
+                                 toward_light)
+    marched[k] = m
 
 
 @wp.func

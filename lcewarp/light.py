@@ -96,6 +96,15 @@ TRANSPORTS = ("march", "surface_march", "recursion")
 BOUNDS_CHUNK = 256
 
 
+def faces_along(mesh, direction, tolerance: float = 1e-6) -> np.ndarray:
+    """The nodes of the boundary faces that run along `direction` (unit) at rest: |n . d| below
+    tolerance for the face's unit normal n."""
+    X, quads = mesh.rest_positions, mesh.boundary_quads
+    normal = np.cross(X[quads[:, 2]] - X[quads[:, 0]], X[quads[:, 3]] - X[quads[:, 1]])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    return np.unique(quads[np.abs(normal @ np.asarray(direction, dtype=float)) < tolerance])
+
+
 class MarchScratch:
     """A light's march buffers: its hexes and BVH casts per ray (path_steps, bvh_queries: what
     the march costs), and for the surface march what its first stage gave each node
@@ -215,20 +224,28 @@ class LightTransport:
 
     def _surface_nodes(self, boundary: np.ndarray, light, lit_first: bool) -> wp.array:
         """The surface march's first-stage nodes for a light: the boundary nodes, with lit_first
-        those whose ray starts in air at rest first (the nodes it marches; deformation changes
-        only a few). On a GPU this keeps the long rays together in warps instead of one in
-        every few threads; the CPU keeps index order, which splits the work evenly between
-        its threads."""
+        in three blocks, each in index order: those it marches at rest (optics.surface_stage_marches)
+        and are on no face along the light, then the nodes of faces along the light (a tie: which
+        of them it marches, the deformation decides), then the rest. On a GPU this keeps the long
+        rays together in warps instead of one in every few threads: after one lit step of the
+        100-post array 5,420 top-face rays (the lamp runs in the top faces' plane) turn into long
+        grazing rays, and kept among the rest they raised the first stage's cost in a warp model
+        (per warp its longest ray, a BVH cast weighing 8 hexes) from 1.33e5 to 2.32e5; in their
+        own block, to 1.64e5 (1.37e5 at rest). The CPU keeps index order, which splits the work
+        evenly between its threads."""
         m = self.model
         nodes = wp.array(boundary, dtype=wp.int32, device=m.device)
         if not lit_first:
             return nodes
-        in_air = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
-        wp.launch(optics.ray_starts_in_air, dim=len(boundary),
-                  inputs=[self.points, m.hexes, m.node_element_offsets, m.node_elements, m.node_element_corner, nodes,
-                          wp.vec3(*light.toward_light)], outputs=[in_air], device=m.device)
-        order = np.argsort(-in_air.numpy(), kind="stable")
-        return wp.array(boundary[order], dtype=wp.int32, device=m.device)
+        marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
+        wp.launch(optics.surface_stage_marches, dim=len(boundary),
+                  inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
+                          m.node_element_corner, nodes, wp.vec3(*light.toward_light), int(self.self_shadowing)],
+                  outputs=[marched], device=m.device)
+        along = np.zeros(m.node_count, dtype=bool)
+        along[faces_along(m.mesh, light.toward_light)] = True
+        block = np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
+        return wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device)
 
     def _scratch_of(self, k: int) -> "MarchScratch":
         return self._scratch[k if self.concurrent else 0]

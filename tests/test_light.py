@@ -8,7 +8,7 @@ import warp as wp
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
 from lcewarp.kernels import optics
-from lcewarp.light import DirectionalLight, LightTransport, lamp_pair, ray_space
+from lcewarp.light import DirectionalLight, LightTransport, faces_along, lamp_pair, ray_space
 from lcewarp.material import CIS_HALF_LIVES, Material
 from lcewarp.model import Model
 from lcewarp.observables import TopFaces
@@ -755,18 +755,24 @@ def test_cpu_thread_count_follows_the_environment(monkeypatch):
     assert cpu_chunks(10**6, 1000) == [(0, 10**6)]
 
 
-def test_surface_march_lit_first_order_is_a_permutation_that_changes_nothing(device):
-    """The GPU's first-stage order (nodes whose ray starts in air at rest first) holds the same
-    boundary nodes, the lit ones first, and gives the same depths as index order."""
+@pytest.mark.parametrize("direction, self_shadowing", [((1.0, 0.2, -0.3), True), ((1.0, 0.0, 0.0), False)])
+def test_surface_march_gpu_order_is_a_permutation_that_changes_nothing(device, direction, self_shadowing):
+    """The GPU's first-stage order holds the same boundary nodes in three blocks: those the stage
+    marches at rest (on no face along the light), the nodes of faces along the light (the top
+    and side faces under a horizontal lamp along the lattice, a tie the deformation decides),
+    the rest; and it gives the same depths as index order."""
     model = post(device, size=12.0, height=15.0, centers=((0.0, 0.0), (30.0, 0.0)))
     state = State(model, trans_fraction=np.linspace(0.3, 1.0, model.node_count))
-    light = _lights_of(model, (1.0, 0.2, -0.3), state, "surface_march")
+    light = _lights_of(model, direction, state, "surface_march", self_shadowing=self_shadowing)
     depth = light.optical_depth[0].numpy().copy()
     boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
     ordered = light._surface_nodes(boundary, light.lights[0], lit_first=True).numpy()
     assert sorted(ordered.tolist()) == boundary.tolist()
-    lit = light.outside_ready.numpy()[ordered] == 1  # at rest, as here
-    assert lit.any() and not lit[np.argmin(lit):].any()  # the lit nodes form the first block
+    along = np.isin(ordered, faces_along(model.mesh, light.lights[0].toward_light))
+    marched = (light.outside_ready.numpy()[ordered] != 0) & ~along  # at rest, as here
+    block = np.where(marched, 0, np.where(along, 1, 2))
+    assert marched.any() and np.all(np.diff(block) >= 0)
+    assert along.any() == (direction[1] == 0.0)
     light.surface_nodes[0] = wp.array(ordered, dtype=wp.int32, device=device)
     light.invalidate()
     light.optical_depths(state, [0])
