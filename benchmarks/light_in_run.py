@@ -6,6 +6,11 @@ bench_arrays times the light stage of whole steps; this shows each step's light 
 (synchronized, best of 3) and the march's hexes per ray, to see how the deformed shape and the
 bleaching change its cost. On CUDA each step also lists its kernels in launch order (CUDA activity
 time: the surface march's two stages per light) and each light's steps per ray.
+
+--warp-model (any device, for the surface march) also prints what the first stage costs a GPU in
+a model: its rays in the GPU's launch order (LightTransport._surface_nodes with lit_first, at
+rest), in warps of 32, each warp costing its longest ray, a BVH cast weighing 8 hexes; the sum
+over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
 """
 
 from __future__ import annotations
@@ -23,9 +28,26 @@ import warp as wp  # noqa: E402
 from bench_arrays import array_scene  # noqa: E402
 from common import device_line, setup  # noqa: E402
 
+from lcewarp.device import launch_rows  # noqa: E402
+from lcewarp.kernels import optics  # noqa: E402
 from lcewarp.runner import build  # noqa: E402
 from lcewarp.scene import SimulationSection, load_scene  # noqa: E402
 from lcewarp.state import State  # noqa: E402
+
+
+def warp_model(light, j: int, order: wp.array) -> tuple[float, float]:
+    """(sum over warps, longest warp) of light j's surface-march first stage launched in `order`:
+    per warp of 32 its longest ray, in hexes + 8 x BVH casts."""
+    scratch = light._scratch_of(j)
+    scratch.path_steps.zero_()
+    scratch.bvh_queries.zero_()
+    inputs = light.march_inputs(j, stage=optics.SURFACE_RAYS)
+    inputs[-1] = order
+    launch_rows(optics.march_surface_rays, order.shape[0], inputs, light.march_outputs(j), light.model.device)
+    nodes = order.numpy()
+    cost = (scratch.path_steps.numpy() + 8 * scratch.bvh_queries.numpy())[nodes].astype(float)
+    warps = np.concatenate([cost, np.zeros((-len(cost)) % 32)]).reshape(-1, 32).max(axis=1)
+    return float(warps.sum()), float(warps.max())
 
 
 def main():
@@ -37,6 +59,7 @@ def main():
     p.add_argument("--transport", default=SimulationSection.model_fields["light_transport"].default,
                    help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
+    p.add_argument("--warp-model", action="store_true", help="the surface march's first stage in a GPU warp model")
     p.add_argument("--one-light-at-a-time", action="store_true",
                    help="CUDA: march the lights in turn on one stream (the A/B of LightTransport.concurrent)")
     a = p.parse_args()
@@ -66,6 +89,10 @@ def main():
     boundary = np.zeros(len(rest), dtype=bool)
     boundary[np.unique(mesh.boundary_quads)] = True
     where = {"top face": top, "other boundary": boundary & ~top, "interior": ~boundary}
+    gpu_order = None
+    if a.warp_model and light.surface_stages:
+        nodes = np.unique(mesh.boundary_quads).astype(np.int32)
+        gpu_order = [light._surface_nodes(nodes, lamp, lit_first=True) for lamp in light.lights]
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):
@@ -95,6 +122,10 @@ def main():
             per = light.path_steps.numpy() + light.bvh_queries.numpy()
             print(f"    light {j}: steps per ray mean {per.mean():.2f} max {per.max()}, over 100: {(per > 100).sum()}",
                   flush=True)
+        if gpu_order is not None:
+            print("    warp model of the first stage (GPU order): " + "; ".join(
+                f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
+                enumerate(warp_model(light, j, gpu_order[j]) for j in range(len(light.lights)))), flush=True)
         if k < a.steps:
             sim.step(state, 1.0)
 
