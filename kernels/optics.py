@@ -390,9 +390,10 @@ def surface_transmission(
 
 
 def _march_kernel(stage: int, name: str):
-    """march_optical_depth specialized to one stage at compile time: the exact march keeps the
-    registers of a kernel without the surface march's bookkeeping (sm_90: 107, against 128 for
-    one kernel branching on the stage at run time)."""
+    """march_optical_depth specialized to one stage at compile time: each stage keeps the
+    registers of its own code (sm_90, benchmarks/gpu_registers.py: 128 each since session 11, two
+    256-thread blocks per SM; at 129 and above only one fits; in session 9 the exact march took
+    107 against 128 for one kernel branching on the stage at run time)."""
 
     @wp.kernel(enable_backward=False, name=name)
     def march_optical_depth(
