@@ -8,7 +8,7 @@ bleaching change its cost. On CUDA each step also lists its kernels in launch or
 time: the surface march's two stages per light) and each light's steps per ray.
 
 --warp-model (any device, for the surface march) also prints what the first stage costs a GPU in
-a model: its rays in the GPU's launch order (LightTransport._surface_nodes with lit_first, at
+a model: its rays in the GPU's launch order (LightTransport._surface_nodes with gpu_order, at
 rest), in warps of 32, each warp costing its longest ray, a BVH cast weighing 8 hexes; the sum
 over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
 """
@@ -92,7 +92,7 @@ def main():
     gpu_order = None
     if a.warp_model and light.surface_stages:
         nodes = np.unique(mesh.boundary_quads).astype(np.int32)
-        gpu_order = [light._surface_nodes(nodes, lamp, lit_first=True) for lamp in light.lights]
+        gpu_order = [light._surface_nodes(nodes, lamp, gpu_order=True) for lamp in light.lights]
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):

@@ -214,16 +214,16 @@ class LightTransport:
         self.surface_nodes = []
         if surface:
             boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
-            lit_first = wp.get_device(model.device).is_cuda
-            self.surface_nodes = [self._surface_nodes(boundary, light, lit_first) for light in self.lights]
+            gpu_order = wp.get_device(model.device).is_cuda
+            self.surface_nodes = [self._surface_nodes(boundary, light, gpu_order) for light in self.lights]
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
         self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "bounds": 0, "recursion": 0}
 
-    def _surface_nodes(self, boundary: np.ndarray, light, lit_first: bool) -> wp.array:
-        """The surface march's first-stage nodes for a light: the boundary nodes, with lit_first
+    def _surface_nodes(self, boundary: np.ndarray, light, gpu_order: bool) -> wp.array:
+        """The surface march's first-stage nodes for a light: the boundary nodes, with gpu_order
         in three blocks, each in index order: those it marches at rest (optics.surface_stage_marches)
         and are on no face along the light, then the nodes of faces along the light (a tie: which
         of them it marches, the deformation decides), then the rest. On a GPU this keeps the long
@@ -235,7 +235,7 @@ class LightTransport:
         evenly between its threads."""
         m = self.model
         nodes = wp.array(boundary, dtype=wp.int32, device=m.device)
-        if not lit_first:
+        if not gpu_order:
             return nodes
         marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
         wp.launch(optics.surface_stage_marches, dim=len(boundary),
@@ -308,8 +308,8 @@ class LightTransport:
         if self.concurrent and len(stale) > 1:
             main = wp.get_stream(self.model.device)
             for k in stale:
-                self._streams[k].wait_stream(main)  # after _prepare's refit and attenuation
-                with wp.ScopedStream(self._streams[k]):
+                # sync_enter: the light's stream waits for _prepare's refit and attenuation on main.
+                with wp.ScopedStream(self._streams[k], sync_enter=True):
                     self._march(k)
             for k in stale:
                 main.wait_stream(self._streams[k])

@@ -766,7 +766,7 @@ def test_surface_march_gpu_order_is_a_permutation_that_changes_nothing(device, d
     light = _lights_of(model, direction, state, "surface_march", self_shadowing=self_shadowing)
     depth = light.optical_depth[0].numpy().copy()
     boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
-    ordered = light._surface_nodes(boundary, light.lights[0], lit_first=True).numpy()
+    ordered = light._surface_nodes(boundary, light.lights[0], gpu_order=True).numpy()
     assert sorted(ordered.tolist()) == boundary.tolist()
     along = np.isin(ordered, faces_along(model.mesh, light.lights[0].toward_light))
     marched = (light.outside_ready.numpy()[ordered] != 0) & ~along  # at rest, as here
