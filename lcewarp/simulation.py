@@ -38,6 +38,7 @@ from lcewarp.kernels.isomerization import average_fields, split_error_estimate
 from lcewarp.kernels.linalg import extrapolate_to
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
+from lcewarp.scene import MaterialSection, SimulationSection
 
 COUPLINGS = ("split", "predictor-corrector")
 REST_CIS_TOLERANCE = 1e-6  # below this cis fraction everywhere, a dark structure is at rest
@@ -134,6 +135,11 @@ class ShapeHistory:
             self.record(t1, positions)
 
 
+# The scene's defaults are the API's: one place (lcewarp/scene.py) says what a run does unless told.
+_SCENE_DEFAULTS = SimulationSection()
+_MATERIAL_DEFAULTS = MaterialSection()
+
+
 class Simulation:
     """Advances a :class:`State` of a model under lights.
 
@@ -151,14 +157,14 @@ class Simulation:
         self,
         model,
         lights,
-        temperature: float = 60.0,
+        temperature: float = _SCENE_DEFAULTS.temperature,
         mechanics: bool = True,
         shadowing: bool | None = None,
         photobleaching: bool = True,
         relaxation: bool = True,
-        coupling: str = "split",
+        coupling: str = _SCENE_DEFAULTS.coupling,
         solver_options: SolverOptions | None = None,
-        tau_reference: float = 120.0,
+        tau_reference: float = _MATERIAL_DEFAULTS.tau_reference,
         max_subdivisions: int = 5,
         inter_shadowing: bool = True,
         self_shadowing: bool = True,
@@ -166,8 +172,8 @@ class Simulation:
         thermal_actuation: bool = False,
         skip_steady: bool = True,
         check_jacobian: bool = True,
-        light_transport: str = "surface_march",
-        light_cutoff: float = 1e-5,
+        light_transport: str = _SCENE_DEFAULTS.light_transport,
+        light_cutoff: float = _SCENE_DEFAULTS.light_cutoff,
     ):
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
