@@ -32,6 +32,7 @@
 #   bash benchmarks/gpu_session.sh streams OUT       # the lamp pair's lights on their own streams, light in a run, the row lanes'
 #                                                    # threshold, ~4 min
 #   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~4 min
+#   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~2.5 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -253,6 +254,12 @@ final)
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
   T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768
+  ;;
+issue3)
+  # final's first three runs alone, for a device call that must be short (~2.5 min).
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
+  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
