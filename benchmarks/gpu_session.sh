@@ -246,20 +246,17 @@ streams)
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
   ;;
-final)
-  # streams' most wanted first, for a short device call (~4 min): the run's light with this
-  # session's light fixes, the CUDA light tests, then the A/Bs.
+final|issue3)
+  # streams' most wanted first, for a short device call: the run's light with session 11's light
+  # fixes (streams on, then off) and the CUDA light tests (issue3 stops there, ~2.5 min), then the
+  # A/Bs (final, ~4 min).
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
-  T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
-  T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768
-  ;;
-issue3)
-  # final's first three runs alone, for a device call that must be short (~2.5 min).
-  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
-  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
-  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
+  if [ "$stage" = final ]; then
+    T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
+    T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768
+  fi
   ;;
 study16)
   T=330 run timeout -s INT 320 python3 -m lcewarp study scenes/arrays/string-16-78um.toml --device cuda \
