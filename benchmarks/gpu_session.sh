@@ -31,8 +31,8 @@
 #                                                    # post's study on CUDA, ~7 min
 #   bash benchmarks/gpu_session.sh streams OUT       # the lamp pair's lights on their own streams, light in a run, the row lanes'
 #                                                    # threshold, ~4 min
-#   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~4 min
-#   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~2.5 min
+#   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~5 min
+#   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~4 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -248,11 +248,13 @@ streams)
   ;;
 final|issue3)
   # streams' most wanted first, for a short device call: the run's light with session 11's light
-  # fixes (streams on, then off) and the CUDA light tests (issue3 stops there, ~2.5 min), then the
-  # A/Bs (final, ~4 min).
+  # fixes (streams on, then off), the CUDA light tests and the light of bent posts (issue3 stops
+  # there, ~4 min), then the A/Bs (final, ~5 min).
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
+  # the same light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s)
+  T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
   if [ "$stage" = final ]; then
     T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
     T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768

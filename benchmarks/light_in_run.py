@@ -1,6 +1,6 @@
 """Light update time inside a run (the array benchmark's scene), step by step, with hexes per ray.
 
-    python benchmarks/light_in_run.py --device cuda --posts 400 [--steps 3] [--direction 1 0 0]
+    python benchmarks/light_in_run.py --device cuda --posts 400 [--steps 3] [--dt 1] [--direction 1 0 0]
 
 bench_arrays times the light stage of whole steps; this shows each step's light update alone
 (synchronized, best of 3) and the march's hexes per ray, to see how the deformed shape and the
@@ -55,6 +55,7 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--steps", type=int, default=3)
+    p.add_argument("--dt", type=float, default=1.0, help="s per lit step between light updates (larger: bent posts sooner)")
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
     p.add_argument("--transport", default=SimulationSection.model_fields["light_transport"].default,
                    help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
@@ -65,7 +66,7 @@ def main():
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
-    opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=1.0, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
+    opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=a.dt, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
                                  size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64",
                                  light_transport=a.transport)
     scene = array_scene(a.posts, opts)
@@ -99,11 +100,11 @@ def main():
             wp.synchronize_device(device)
             t0 = time.perf_counter()
             light.invalidate()
-            light.update(state, float(k))
+            light.update(state, k * a.dt)
             wp.synchronize_device(device)
             best = min(best, time.perf_counter() - t0)
         steps = light.path_steps.numpy() + light.bvh_queries.numpy()
-        print(f"t = {k} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH casts, last light) mean "
+        print(f"t = {k * a.dt:g} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH casts, last light) mean "
               f"{steps.mean():.1f} max {steps.max()}, of which BVH casts mean {light.bvh_queries.numpy().mean():.2f}; "
               f"rays over 200 steps: {(steps > 200).sum()}", flush=True)
         for name, mask in where.items():
@@ -113,7 +114,7 @@ def main():
         if wp.get_device(device).is_cuda:
             light.invalidate()
             with wp.ScopedTimer("light", cuda_filter=wp.TIMING_KERNEL, synchronize=True, print=False) as timer:
-                light.update(state, float(k))
+                light.update(state, k * a.dt)
             print("    kernels (ms): " + ", ".join(f"{r.name.replace('forward kernel ', '')} {r.elapsed:.3f}"
                                                     for r in timer.timing_results), flush=True)
         light._prepare(state)
@@ -127,7 +128,7 @@ def main():
                 f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
                 enumerate(warp_model(light, j, gpu_order[j]) for j in range(len(light.lights)))), flush=True)
         if k < a.steps:
-            sim.step(state, 1.0)
+            sim.step(state, a.dt)
 
 
 if __name__ == "__main__":

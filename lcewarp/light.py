@@ -15,6 +15,7 @@ import numpy as np
 import warp as wp
 
 from lcewarp.device import launch_rows
+from lcewarp.geometry.voxel import quad_normals
 from lcewarp.kernels import optics
 
 
@@ -100,7 +101,7 @@ def faces_along(mesh, direction, tolerance: float = 1e-6) -> np.ndarray:
     """The nodes of the boundary faces that run along `direction` (unit) at rest: |n . d| below
     tolerance for the face's unit normal n."""
     X, quads = mesh.rest_positions, mesh.boundary_quads
-    normal = np.cross(X[quads[:, 2]] - X[quads[:, 0]], X[quads[:, 3]] - X[quads[:, 1]])
+    normal = quad_normals(X, quads)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     return np.unique(quads[np.abs(normal @ np.asarray(direction, dtype=float)) < tolerance])
 

@@ -46,6 +46,14 @@ class StructureCells:
     anchor_radius: float = 0.0
 
 
+def quad_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """(B, 3) normals of quads (B, 4) of node indices into points (N, 3): the cross product of the
+    diagonals, twice the area of a planar quad (um^2) along its normal, outward for boundary_quads'
+    winding (counter-clockwise seen from outside). Not normalized: callers compare directions."""
+    corners = points[quads]
+    return np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1])
+
+
 @dataclass(frozen=True)
 class HexMesh:
     """Host-side (numpy) hex mesh of all structures of a scene. Immutable once built.

@@ -17,6 +17,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from lcewarp.geometry.voxel import quad_normals
+
 TRANS_RGB = (0.0, 0.0, 1.0)  # blue: n_t = 1, all trans (ordered)
 CIS_RGB = (1.0, 1.0, 0.0)  # yellow: n_t = 0, all cis
 
@@ -316,8 +318,7 @@ def plot_pattern(h5_path, times_s, out_path) -> Path:
         trans = np.asarray(f["surface_trans_fraction"][unique_frames], dtype=np.float64)[where]  # (K, S)
 
     # Upward-facing quads at rest: normal (diagonal cross product) within ~45 deg of +z.
-    corners = rest[quads]
-    normal = np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1])
+    normal = quad_normals(rest, quads)
     up = normal[:, 2] > 0.7 * np.linalg.norm(normal, axis=1)
     quads = quads[up]
 
@@ -385,10 +386,9 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
         quads = quads[(centroid[:, 0] >= x0) & (centroid[:, 0] <= x1) & (centroid[:, 1] >= y0) & (centroid[:, 1] <= y1)]
         if len(quads) == 0:
             raise ValueError(f"plot_snapshot: region {tuple(region)} um holds no surface of {h5_path.name}")
-    p = points[quads]  # (B, 4, 3)
     view = np.array([np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
                      np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)), np.sin(np.radians(elevation))])
-    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    normal = quad_normals(points, quads)
     keep = np.nonzero(normal @ view > 0)[0]
     if len(keep) > max_quads:
         keep = keep[:: int(np.ceil(len(keep) / max_quads))]
@@ -396,7 +396,7 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
     fig = Figure(figsize=(7, 7), dpi=130)
     ax = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # the quads sort among themselves; the light arrows are drawn over them
-    ax.add_collection3d(Poly3DCollection(p[keep], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
+    ax.add_collection3d(Poly3DCollection(points[quads[keep]], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
     shown = points[np.unique(quads)]
     lo, hi = shown.min(axis=0), shown.max(axis=0)
     span = (hi - lo).max()
