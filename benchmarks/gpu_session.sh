@@ -255,6 +255,8 @@ final|issue3)
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   # the same light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s)
   T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
+  # kernel by kernel, with the structure bounds' nodes per thread
+  T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
   if [ "$stage" = final ]; then
     T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
     T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768

@@ -24,7 +24,7 @@ from common import copy_bandwidth, device_line, post_array_mesh, print_table, se
 
 from lcewarp.kernels import optics  # noqa: E402
 from lcewarp.device import cpu_chunks  # noqa: E402
-from lcewarp.light import MIN_RAYS_PER_THREAD, LightTransport, lamp_pair  # noqa: E402
+from lcewarp.light import BOUNDS_CHUNK, MIN_RAYS_PER_THREAD, LightTransport, lamp_pair  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
@@ -83,6 +83,13 @@ def main():
                                          inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, 1],
                                          outputs=[light.attenuation], device=device))
     row("BVH refit", light.bvh.refit)
+    # The per-structure bounds (lights that skip their own post's box): nodes per thread against
+    # threads in flight and atomics per structure.
+    for chunk in (256, 64, 32, 16):
+        row(f"structure bounds, {chunk} nodes a thread", lambda chunk=chunk: wp.launch(
+            optics.structure_bounds, dim=(n + chunk - 1) // chunk, inputs=[light.points, m.structure_of_node, chunk],
+            outputs=[light.structure_lower, light.structure_upper], device=device),
+            "the run's" if chunk == BOUNDS_CHUNK else "")
     march = launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out)
     row("march, 1 light", march)
     if device == "cpu":
