@@ -248,13 +248,13 @@ streams)
   ;;
 final|issue3)
   # streams' most wanted first, for a short device call: the run's light with session 11's light
-  # fixes (streams on, then off), the CUDA light tests and the light of bent posts (issue3 stops
-  # there, ~4 min), then the A/Bs (final, ~5 min).
+  # fixes, the CUDA light tests, the light of bent posts, the streams off, the light kernel by kernel
+  # (issue3 stops there, ~4 min), then the mechanics' A/Bs (final, ~5 min).
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
-  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   # the same light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s)
   T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   # kernel by kernel, with the structure bounds' nodes per thread
   T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
   if [ "$stage" = final ]; then
