@@ -85,7 +85,7 @@ def main():
     row("BVH refit", light.bvh.refit)
     # The per-structure bounds (lights that skip their own post's box): nodes per thread against
     # threads in flight and atomics per structure.
-    for chunk in (256, 64, 32, 16):
+    for chunk in (256, 64, 32, 16) if light.skips_own_bounds else ():
         row(f"structure bounds, {chunk} nodes a thread", lambda chunk=chunk: wp.launch(
             optics.structure_bounds, dim=(n + chunk - 1) // chunk, inputs=[light.points, m.structure_of_node, chunk],
             outputs=[light.structure_lower, light.structure_upper], device=device),
