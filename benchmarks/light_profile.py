@@ -86,9 +86,7 @@ def main():
     # The per-structure bounds (lights that skip their own post's box): nodes per thread against
     # threads in flight and atomics per structure.
     for chunk in (256, 64, 32, 16) if light.skips_own_bounds else ():
-        row(f"structure bounds, {chunk} nodes a thread", lambda chunk=chunk: wp.launch(
-            optics.structure_bounds, dim=(n + chunk - 1) // chunk, inputs=[light.points, m.structure_of_node, chunk],
-            outputs=[light.structure_lower, light.structure_upper], device=device),
+        row(f"structure bounds, {chunk} nodes a thread", lambda chunk=chunk: light._structure_bounds(chunk),
             "the run's" if chunk == BOUNDS_CHUNK else "")
     march = launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out)
     row("march, 1 light", march)

@@ -285,15 +285,20 @@ class LightTransport:
             self.bvh.refit()
             self.kernel_launches["refit"] += 1
         if self.skips_own_bounds:
-            self.structure_lower.fill_(wp.vec3(np.inf))
-            self.structure_upper.fill_(wp.vec3(-np.inf))
-            chunks = (m.node_count + BOUNDS_CHUNK - 1) // BOUNDS_CHUNK
-            wp.launch(optics.structure_bounds, dim=chunks, inputs=[self.points, m.structure_of_node, BOUNDS_CHUNK],
-                      outputs=[self.structure_lower, self.structure_upper], device=m.device)
+            self._structure_bounds()
             wp.launch(optics.isolated_structures, dim=len(self.structure_isolated),
                       inputs=[self.structure_lower, self.structure_upper, 2.0 * float(self.offset)],
                       outputs=[self.structure_isolated], device=m.device)
             self.kernel_launches["bounds"] += 1
+
+    def _structure_bounds(self, chunk: int = BOUNDS_CHUNK) -> None:
+        """Each structure's axis-aligned bounds (um) of the current points, `chunk` nodes a thread."""
+        m = self.model
+        self.structure_lower.fill_(wp.vec3(np.inf))
+        self.structure_upper.fill_(wp.vec3(-np.inf))
+        wp.launch(optics.structure_bounds, dim=(m.node_count + chunk - 1) // chunk,
+                  inputs=[self.points, m.structure_of_node, chunk],
+                  outputs=[self.structure_lower, self.structure_upper], device=m.device)
 
     def optical_depths(self, state, which) -> None:
         """Recompute the optical depth of the lights with indices in `which` if stale."""
