@@ -11,6 +11,13 @@ time: the surface march's two stages per light) and each light's steps per ray.
 a model: its rays in the GPU's launch order (LightTransport._surface_nodes with gpu_order, at
 rest), in warps of 32, each warp costing its longest ray, a BVH cast weighing 8 hexes; the sum
 over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
+
+--decompose times light 0's first stage (the surface march's, the one that grows as the posts
+bend) in variants that tell why it grows: without its BVH casts; with the fresh material's
+attenuation on the current shape; on the rest shape with the current attenuation; with a BVH
+built anew on the current shape instead of refit; each of its three GPU-order blocks alone; in
+the GPU order recomputed for the current shape; and a bare BVH cast from each of its nodes on the
+current and the rest shape (median of 5 synchronized launches, ms).
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from bench_arrays import array_scene  # noqa: E402
-from common import device_line, setup  # noqa: E402
+from common import device_line, setup, timed  # noqa: E402
 
 from lcewarp.device import launch_rows  # noqa: E402
 from lcewarp.kernels import optics  # noqa: E402
@@ -50,6 +57,59 @@ def warp_model(light, j: int, order: wp.array) -> tuple[float, float]:
     return float(warps.sum()), float(warps.max())
 
 
+@wp.kernel(enable_backward=False)
+def cast_from_nodes(points: wp.array(dtype=wp.vec3), nodes: wp.array(dtype=wp.int32), bvh: wp.uint64,
+                    direction: wp.vec3, hit_t: wp.array(dtype=wp.float32)):
+    """One BVH ray cast from each node of `nodes` toward the light (what one cast costs)."""
+    i = nodes[wp.tid()]
+    q = wp.mesh_query_ray(bvh, points[i] + 1.0e-4 * direction, direction, 1.0e7)
+    hit_t[i] = wp.where(q.result, q.t, -1.0)
+
+
+def decompose(light, state, rest_points: wp.array, rest_bvh: wp.Mesh, rest_blocks: np.ndarray) -> str:
+    """Light 0's first-stage time (ms) in the variants of --decompose, at the current state;
+    rest_blocks: each boundary node's GPU-order block at rest (LightTransport._surface_blocks)."""
+    m, j = light.model, 0
+    light._prepare(state)
+    base = light.march_inputs(j, stage=optics.SURFACE_RAYS)
+    outputs = light.march_outputs(j)
+    order = base[-1]
+
+    def stage(points=None, attenuation=None, bvh=None, use_bvh=None, nodes=None) -> float:
+        # march_inputs' positions: points 0, attenuation 6, BVH 7, use_bvh 8, nodes last
+        inputs = list(base)
+        for index, value in ((0, points), (6, attenuation), (7, bvh), (8, use_bvh), (-1, nodes)):
+            if value is not None:
+                inputs[index] = value
+        rows = inputs[-1].shape[0]
+        return 1e3 * timed(lambda: launch_rows(optics.march_surface_rays, rows, inputs, outputs, m.device), m.device)
+
+    fresh = wp.zeros_like(light.attenuation)
+    wp.launch(optics.element_attenuation, dim=m.element_count,
+              inputs=[m.hexes, wp.ones(m.node_count, dtype=wp.float64, device=m.device), 1.0 / m.material.beer_length, 1],
+              outputs=[fresh], device=m.device)
+    rebuilt = wp.Mesh(points=wp.clone(light.points), indices=m.boundary_triangles, bvh_constructor="sah")
+    rows = {"as run": stage(), "without BVH casts": stage(use_bvh=0), "fresh attenuation": stage(attenuation=fresh),
+            "rest shape": stage(points=rest_points, bvh=rest_bvh.id),
+            "BVH rebuilt": stage(points=rebuilt.points, bvh=rebuilt.id)}
+    nodes = order.numpy()
+    boundary = np.sort(nodes)
+    block_of_run = rest_blocks[np.searchsorted(boundary, nodes)]
+    for b in range(3):
+        sub = nodes[block_of_run == b]
+        rows[f"block {b} ({len(sub)} nodes)"] = stage(nodes=wp.array(sub, dtype=wp.int32, device=m.device)) if len(sub) else 0.0
+    block_now = light._surface_blocks(boundary, light.lights[j])
+    rows[f"GPU order of this shape ({int((block_now != rest_blocks).sum())} nodes change block)"] = stage(
+        nodes=wp.array(boundary[np.argsort(block_now, kind="stable")], dtype=wp.int32, device=m.device))
+    hit = wp.zeros(m.node_count, dtype=wp.float32, device=m.device)
+    w = wp.vec3(*light.lights[j].toward_light)
+    for name, points, bvh in (("bare casts", light.points, light.bvh), ("bare casts, rest shape", rest_points, rest_bvh)):
+        rows[name] = 1e3 * timed(lambda points=points, bvh=bvh: wp.launch(
+            cast_from_nodes, dim=order.shape[0], inputs=[points, order, bvh.id, w], outputs=[hit], device=m.device), m.device)
+    light.invalidate()
+    return ", ".join(f"{k} {v:.3f}" for k, v in rows.items())
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
@@ -61,6 +121,7 @@ def main():
                    help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
     p.add_argument("--warp-model", action="store_true", help="the surface march's first stage in a GPU warp model")
+    p.add_argument("--decompose", action="store_true", help="light 0's first stage in variants (see above)")
     p.add_argument("--one-light-at-a-time", action="store_true",
                    help="CUDA: march the lights in turn on one stream (the A/B of LightTransport.concurrent)")
     a = p.parse_args()
@@ -94,6 +155,12 @@ def main():
     if a.warp_model and light.surface_stages:
         nodes = np.unique(mesh.boundary_quads).astype(np.int32)
         gpu_order = [light._surface_nodes(nodes, lamp, gpu_order=True) for lamp in light.lights]
+    if a.decompose:
+        if not light.surface_stages:
+            sys.exit("--decompose needs the surface march with a BVH")
+        rest_points = wp.clone(light.points)
+        rest_bvh = wp.Mesh(points=rest_points, indices=s.model.boundary_triangles, bvh_constructor="sah")
+        rest_blocks = light._surface_blocks(np.unique(mesh.boundary_quads).astype(np.int32), light.lights[0])
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):
@@ -127,6 +194,8 @@ def main():
             print("    warp model of the first stage (GPU order): " + "; ".join(
                 f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
                 enumerate(warp_model(light, j, gpu_order[j]) for j in range(len(light.lights)))), flush=True)
+        if a.decompose:
+            print("    first stage of light 0 (ms): " + decompose(light, state, rest_points, rest_bvh, rest_blocks), flush=True)
         if k < a.steps:
             sim.step(state, a.dt)
 

@@ -208,6 +208,28 @@ def first_element(
 
 
 @wp.func
+def probe_face(ray: RaySpace, k: int) -> int:
+    """The k-th face (0..5) a ray that found no exit tries the neighbour across: first the two
+    faces of the axis the ray runs most nearly along the faces of (its smallest direction
+    component), then the other image-plane axis', the ray axis' last. A voxel hex's faces 2a and
+    2a + 1 are normal to axis a at rest (lcewarp/geometry/voxel.py HEX_FACES), and a ray misses
+    its exit where it runs along a face: after one lit step of the 16-post array 20 % of the
+    interior rays did, and in face order the neighbours tried cost 4.6 failed exit tests per such
+    ray; in this order 2.0 (the same rays; each exit test costs what a hex step does)."""
+    first = ray.kx
+    second = ray.ky
+    if wp.abs(ray.shear[1]) < wp.abs(ray.shear[0]):
+        first = ray.ky
+        second = ray.kx
+    axis = ray.kz
+    if k < 2:
+        axis = first
+    elif k < 4:
+        axis = second
+    return 2 * axis + (k & 1)
+
+
+@wp.func
 def round_off_band(p: wp.vec3, normal: wp.vec3, w: wp.vec3, offset: float) -> float:
     """Length (um) along the unit w over which a ray through p stays within float32 round-off of
     a face with this normal: 4 ulps of p's largest coordinate over the sine of the angle between
@@ -503,7 +525,8 @@ def _march_kernel(stage: int, name: str):
                 if t < 0.0:
                     # No exit: the ray left the hex through a face it runs along (on a deformed
                     # mesh a face warped across the ray within float32), so it is in a neighbour
-                    # there: try them, each through this same exit test (one copy of it keeps the
+                    # there: try them, those across faces along the ray first (probe_face), each
+                    # through this same exit test (one copy of it keeps the
                     # kernel's registers). Sent on as if in air, the ray would skip the rest of its
                     # material (5 % of the interior nodes of a 16-post array after one lit second,
                     # up to 0.54 I0 too much light).
@@ -513,7 +536,7 @@ def _march_kernel(stage: int, name: str):
                         probe = int(0)
                     element = int(-1)
                     while probe < 6 and element < 0:
-                        candidate = face_neighbors[home, probe]
+                        candidate = face_neighbors[home, probe_face(ray, probe)]
                         probe += 1
                         if candidate >= 0 and candidate != home_previous:
                             element = candidate

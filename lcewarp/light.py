@@ -93,8 +93,9 @@ def ray_space(toward_light) -> optics.RaySpace:
 MIN_RAYS_PER_THREAD = 8192
 # LightTransport's transports (its docstring says what each does and costs).
 TRANSPORTS = ("march", "surface_march", "recursion")
-# Nodes per thread of the structure bounds (a few atomics per thread, none contended).
-BOUNDS_CHUNK = 256
+# Nodes per thread of the structure bounds: 400 posts on an H100 (session 14, light_profile.py)
+# 0.28 ms at 256, 0.13 at 64, 0.12 at 32 and 16: at 256 too few threads (8k) fill the GPU.
+BOUNDS_CHUNK = 32
 
 
 def faces_along(mesh, direction, tolerance: float = 1e-6) -> np.ndarray:
@@ -234,10 +235,16 @@ class LightTransport:
         (per warp its longest ray, a BVH cast weighing 8 hexes) from 1.33e5 to 2.32e5; in their
         own block, to 1.64e5 (1.37e5 at rest). The CPU keeps index order, which splits the work
         evenly between its threads."""
+        if not gpu_order:
+            return wp.array(boundary, dtype=wp.int32, device=self.model.device)
+        block = self._surface_blocks(boundary, light)
+        return wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=self.model.device)
+
+    def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
+        """Each boundary node's block in the first stage's GPU order (see _surface_nodes) at the
+        current points: 0 marched and on no face along the light, 1 on a face along it, 2 the rest."""
         m = self.model
         nodes = wp.array(boundary, dtype=wp.int32, device=m.device)
-        if not gpu_order:
-            return nodes
         marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
         wp.launch(optics.surface_stage_marches, dim=len(boundary),
                   inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
@@ -245,8 +252,7 @@ class LightTransport:
                   outputs=[marched], device=m.device)
         along = np.zeros(m.node_count, dtype=bool)
         along[faces_along(m.mesh, light.toward_light)] = True
-        block = np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
-        return wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device)
+        return np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
 
     def _scratch_of(self, k: int) -> "MarchScratch":
         return self._scratch[k if self.concurrent else 0]
