@@ -209,13 +209,14 @@ def first_element(
 
 @wp.func
 def probe_face(ray: RaySpace, k: int) -> int:
-    """The k-th face (0..5) a ray that found no exit tries the neighbour across: first the two
-    faces of the axis the ray runs most nearly along the faces of (its smallest direction
-    component), then the other image-plane axis', the ray axis' last. A voxel hex's faces 2a and
-    2a + 1 are normal to axis a at rest (lcewarp/geometry/voxel.py HEX_FACES), and a ray misses
-    its exit where it runs along a face: after one lit step of the 16-post array 20 % of the
-    interior rays did, and in face order the neighbours tried cost 4.6 failed exit tests per such
-    ray; in this order 2.0 (the same rays; each exit test costs what a hex step does)."""
+    """The k-th face (0..5) across which a ray that found no exit tries the neighbour: first the
+    two faces normal to the axis of the ray direction's smallest component (the faces it runs most
+    nearly along), then those of the other image-plane axis, the ray axis' last. A voxel hex's
+    faces 2a and 2a + 1 are normal to axis a at rest (lcewarp/geometry/voxel.py HEX_FACES), and a
+    ray misses its exit where it runs along a face: after 20 s lit, in the 16-post array, 20 % of
+    the interior rays did, and the neighbours tried in face order cost 4.6 failed exit tests per
+    such ray, in this order 2.0 (benchmarks/results/cpu-2026-12-15-session14.txt). Each exit test
+    costs what a hex step does, and on a GPU the few rays that probe hold up their warps."""
     first = ray.kx
     second = ray.ky
     if wp.abs(ray.shear[1]) < wp.abs(ray.shear[0]):
