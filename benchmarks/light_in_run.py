@@ -171,7 +171,7 @@ def main():
             wp.synchronize_device(device)
             best = min(best, time.perf_counter() - t0)
         steps = light.path_steps.numpy() + light.bvh_queries.numpy()
-        print(f"t = {k * a.dt:g} s: light update {1e3 * best:.1f} ms, steps per ray (hexes + BVH casts, last light) mean "
+        print(f"t = {k * a.dt:g} s: light update {1e3 * best:.2f} ms, steps per ray (hexes + BVH casts, last light) mean "
               f"{steps.mean():.1f} max {steps.max()}, of which BVH casts mean {light.bvh_queries.numpy().mean():.2f}; "
               f"rays over 200 steps: {(steps > 200).sum()}", flush=True)
         for name, mask in where.items():
