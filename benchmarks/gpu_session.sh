@@ -32,7 +32,7 @@
 #   bash benchmarks/gpu_session.sh streams OUT       # the lamp pair's lights on their own streams, light in a run, the row lanes'
 #                                                    # threshold, ~4 min
 #   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~5 min
-#   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~4 min
+#   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~5 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -249,7 +249,7 @@ streams)
 final|issue3)
   # streams' most wanted first, for a short device call: the run's light with session 11's light
   # fixes, the CUDA light tests, the light of bent posts, the streams off, the light kernel by kernel
-  # (issue3 stops there, ~4 min), then the mechanics' A/Bs (final, ~5 min).
+  # (issue3 stops there, ~5 min), then the mechanics' A/Bs (final, ~6 min).
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
   # the same light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s)
@@ -257,6 +257,8 @@ final|issue3)
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
   # kernel by kernel, with the structure bounds' nodes per thread
   T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
+  # why the first stage grows after a lit step (without casts, rest shape, BVH rebuilt, by block)
+  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
   if [ "$stage" = final ]; then
     T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
     T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768
