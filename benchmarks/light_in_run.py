@@ -66,9 +66,10 @@ def cast_from_nodes(points: wp.array(dtype=wp.vec3), nodes: wp.array(dtype=wp.in
     hit_t[i] = wp.where(q.result, q.t, -1.0)
 
 
-def decompose(light, state, rest_points: wp.array, rest_bvh: wp.Mesh, rest_blocks: np.ndarray) -> str:
+def decompose(light, state, boundary: np.ndarray, rest_points: wp.array, rest_bvh: wp.Mesh, rest_blocks: np.ndarray) -> str:
     """Light 0's first-stage time (ms) in the variants of --decompose, at the current state;
-    rest_blocks: each boundary node's GPU-order block at rest (LightTransport._surface_blocks)."""
+    boundary: the boundary nodes in index order, rest_blocks: the GPU-order block of each at rest
+    (LightTransport._surface_blocks)."""
     m, j = light.model, 0
     light._prepare(state)
     base = light.march_inputs(j, stage=optics.SURFACE_RAYS)
@@ -93,7 +94,6 @@ def decompose(light, state, rest_points: wp.array, rest_bvh: wp.Mesh, rest_block
             "rest shape": stage(points=rest_points, bvh=rest_bvh.id),
             "BVH rebuilt": stage(points=rebuilt.points, bvh=rebuilt.id)}
     nodes = order.numpy()
-    boundary = np.sort(nodes)
     block_of_run = rest_blocks[np.searchsorted(boundary, nodes)]
     for b in range(3):
         sub = nodes[block_of_run == b]
@@ -148,19 +148,19 @@ def main():
     for p in range(mesh.structure_count):
         n0, n1 = mesh.node_offsets[p], mesh.node_offsets[p + 1]
         top[n0:n1] = np.isclose(rest[n0:n1, 2], rest[n0:n1, 2].max())
+    boundary_nodes = np.unique(mesh.boundary_quads).astype(np.int32)
     boundary = np.zeros(len(rest), dtype=bool)
-    boundary[np.unique(mesh.boundary_quads)] = True
+    boundary[boundary_nodes] = True
     where = {"top face": top, "other boundary": boundary & ~top, "interior": ~boundary}
     gpu_order = None
     if a.warp_model and light.surface_stages:
-        nodes = np.unique(mesh.boundary_quads).astype(np.int32)
-        gpu_order = [light._surface_nodes(nodes, lamp, gpu_order=True) for lamp in light.lights]
+        gpu_order = [light._surface_nodes(boundary_nodes, lamp, gpu_order=True) for lamp in light.lights]
     if a.decompose:
         if not light.surface_stages:
             sys.exit("--decompose needs the surface march with a BVH")
         rest_points = wp.clone(light.points)
         rest_bvh = wp.Mesh(points=rest_points, indices=s.model.boundary_triangles, bvh_constructor="sah")
-        rest_blocks = light._surface_blocks(np.unique(mesh.boundary_quads).astype(np.int32), light.lights[0])
+        rest_blocks = light._surface_blocks(boundary_nodes, light.lights[0])
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):
@@ -195,7 +195,8 @@ def main():
                 f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
                 enumerate(warp_model(light, j, gpu_order[j]) for j in range(len(light.lights)))), flush=True)
         if a.decompose:
-            print("    first stage of light 0 (ms): " + decompose(light, state, rest_points, rest_bvh, rest_blocks), flush=True)
+            print("    first stage of light 0 (ms): " + decompose(light, state, boundary_nodes, rest_points, rest_bvh, rest_blocks),
+                  flush=True)
         if k < a.steps:
             sim.step(state, a.dt)
 
