@@ -33,6 +33,8 @@
 #                                                    # threshold, ~4 min
 #   bash benchmarks/gpu_session.sh final OUT         # streams' most wanted first, ~5 min
 #   bash benchmarks/gpu_session.sh issue3 OUT        # final's light runs and CUDA light tests alone, ~5 min
+#   BASELINE=DIR bash benchmarks/gpu_session.sh issue3ab OUT  # the light of bent posts, this tree against an older
+#                                                    # one (its lcewarp package in DIR), the CUDA light tests, issue3's rest, ~5 min
 #   bash benchmarks/gpu_session.sh onepost OUT       # the CUDA mechanics tests, the one-post GPU solve kernel by kernel (row
 #                                                    # lanes on and off), its multigrid settings, and the 400-post light in a
 #                                                    # run (surface march) by kernel and light, ~6 min
@@ -245,6 +247,18 @@ streams)
     --lanes-max-rows 0,32768
   T=60 run python3 benchmarks/bench_light.py --device cuda --posts 400 --direction 1 0 0 --fresh --shape circle \
     --no-self-shadowing --transports surface_march,march --light-cutoffs 1e-5
+  ;;
+issue3ab)
+  # Issue 3's last item against an older tree (BASELINE: a folder holding its lcewarp package,
+  # e.g. git archive REV lcewarp kernels, kernels moved into lcewarp/): the light of bent posts,
+  # this tree's then the older one's, the CUDA light tests, then issue3's other runs (~5 min).
+  T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
+  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts or gpu_order"
+  T=150 run env PYTHONPATH="$BASELINE" python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 \
+    --transport surface_march
+  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
+  T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
   ;;
 final|issue3)
   # streams' most wanted first, for a short device call: the run's light with session 11's light

@@ -8,9 +8,9 @@ bleaching change its cost. On CUDA each step also lists its kernels in launch or
 time: the surface march's two stages per light) and each light's steps per ray.
 
 --warp-model (any device, for the surface march) also prints what the first stage costs a GPU in
-a model: its rays in the GPU's launch order (LightTransport._surface_nodes with gpu_order, at
-rest), in warps of 32, each warp costing its longest ray, a BVH cast weighing 8 hexes; the sum
-over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
+a model: its rays in the GPU's launch order (LightTransport.order_first_stage with gpu_order, the
+ties sorted at the current shape), in warps of 32, each warp costing its longest ray, a BVH cast
+weighing 8 hexes; the sum over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
 
 --decompose times light 0's first stage (the surface march's, the one that grows as the posts
 bend) in variants that tell why it grows: without its BVH casts; with the fresh material's
@@ -152,9 +152,8 @@ def main():
     boundary = np.zeros(len(rest), dtype=bool)
     boundary[boundary_nodes] = True
     where = {"top face": top, "other boundary": boundary & ~top, "interior": ~boundary}
-    gpu_order = None
     if a.warp_model and light.surface_stages:
-        gpu_order = [light._surface_nodes(boundary_nodes, lamp, gpu_order=True) for lamp in light.lights]
+        light.order_first_stage(gpu_order=True)  # what a GPU runs (the CUDA default)
     if a.decompose:
         if not light.surface_stages:
             sys.exit("--decompose needs the surface march with a BVH")
@@ -190,10 +189,10 @@ def main():
             per = light.path_steps.numpy() + light.bvh_queries.numpy()
             print(f"    light {j}: steps per ray mean {per.mean():.2f} max {per.max()}, over 100: {(per > 100).sum()}",
                   flush=True)
-        if gpu_order is not None:
+        if a.warp_model and light.surface_stages:
             print("    warp model of the first stage (GPU order): " + "; ".join(
                 f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
-                enumerate(warp_model(light, j, gpu_order[j]) for j in range(len(light.lights)))), flush=True)
+                enumerate(warp_model(light, j, light.surface_nodes[j]) for j in range(len(light.lights)))), flush=True)
         if a.decompose:
             print("    first stage of light 0 (ms): " + decompose(light, state, boundary_nodes, rest_points, rest_bvh, rest_blocks),
                   flush=True)

@@ -382,6 +382,25 @@ def surface_stage_marches(
     marched[k] = m
 
 
+@wp.kernel(enable_backward=False)
+def partition_marched(
+    nodes: wp.array(dtype=wp.int32),
+    marched: wp.array(dtype=wp.int32),
+    before: wp.array(dtype=wp.int32),
+    first: int,
+    order: wp.array(dtype=wp.int32),
+):
+    """order[first : first + n] = the n nodes, those with marched[k] = 1 first, each part in the
+    order of nodes (a stable partition); before: the exclusive prefix sum of marched."""
+    k = wp.tid()
+    n = nodes.shape[0]
+    count = before[n - 1] + marched[n - 1]
+    if marched[k] != 0:
+        order[first + before[k]] = nodes[k]
+    else:
+        order[first + count + k - before[k]] = nodes[k]
+
+
 @wp.func
 def surface_transmission(
     points: wp.array(dtype=wp.vec3),

@@ -214,31 +214,63 @@ class LightTransport:
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
         # starts in air are marched).
         self.surface_nodes = []
+        self._ties = []
         if surface:
-            boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
-            gpu_order = wp.get_device(model.device).is_cuda
-            self.surface_nodes = [self._surface_nodes(boundary, light, gpu_order) for light in self.lights]
+            self.order_first_stage(gpu_order=wp.get_device(model.device).is_cuda)
         # A BVH query starts this far (um) beyond the surface it leaves, clear of float32 round-off.
         self.offset = 1e-4 * float(np.max(model.mesh.voxel_sizes))
         self._fresh = [False] * len(self.lights)
         self._ray_spaces = [ray_space(light.toward_light) for light in self.lights]
-        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "bounds": 0, "recursion": 0}
+        self.kernel_launches = {"attenuation": 0, "march": 0, "refit": 0, "bounds": 0, "order": 0, "recursion": 0}
 
-    def _surface_nodes(self, boundary: np.ndarray, light, gpu_order: bool) -> wp.array:
-        """The surface march's first-stage nodes for a light: the boundary nodes, with gpu_order
-        in three blocks, each in index order: those it marches at rest (optics.surface_stage_marches)
-        and are on no face along the light, then the nodes of faces along the light (a tie: which
-        of them it marches, the deformation decides), then the rest. On a GPU this keeps the long
-        rays together in warps instead of one in every few threads: after one lit step of the
-        100-post array 5,420 top-face rays (the lamp runs in the top faces' plane) turn into long
-        grazing rays, and kept among the rest they raised the first stage's cost in a warp model
-        (per warp its longest ray, a BVH cast weighing 8 hexes) from 1.33e5 to 2.32e5; in their
-        own block, to 1.64e5 (1.37e5 at rest). The CPU keeps index order, which splits the work
-        evenly between its threads."""
-        if not gpu_order:
-            return wp.array(boundary, dtype=wp.int32, device=self.model.device)
-        block = self._surface_blocks(boundary, light)
-        return wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=self.model.device)
+    def order_first_stage(self, gpu_order: bool) -> None:
+        """Each light's first-stage nodes (surface_nodes): the boundary nodes, in index order or,
+        with gpu_order, in three blocks, each in index order: those the stage marches at rest
+        (optics.surface_stage_marches) and are on no face along the light, then the ties: the
+        nodes of faces along the light (which of them the stage marches, the deformation decides),
+        then the rest. On a GPU this keeps the long rays together in warps instead of one in every
+        few threads: after one lit step of the 100-post array 5,420 top-face rays (the lamp runs in
+        the top faces' plane) turn into long grazing rays, and kept among the rest they raised the
+        first stage's cost in a warp model (per warp its longest ray, a BVH cast weighing 8 hexes)
+        from 1.33e5 to 2.32e5; in their own block, to 1.64e5 (1.37e5 at rest). Each update then
+        sorts the ties again, those the stage marches at the current shape first
+        (_order_ties): in the warp model after 20 s lit the ties' warps cost 2.48e4 instead of
+        4.29e4 (6.9e3 against 1.82e4 at rest), the stage 1.49e5 instead of 1.67e5. The CPU keeps
+        index order, which splits the work evenly between its threads."""
+        m = self.model
+        boundary = np.unique(m.mesh.boundary_quads).astype(np.int32)
+        self.surface_nodes, self._ties = [], []
+        for k, light in enumerate(self.lights):
+            if not gpu_order:
+                self.surface_nodes.append(wp.array(boundary, dtype=wp.int32, device=m.device))
+                continue
+            block = self._surface_blocks(boundary, light)
+            self.surface_nodes.append(wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device))
+            if (block == 1).any():
+                self._ties.append((k, int((block == 0).sum()),
+                                   wp.array(boundary[block == 1], dtype=wp.int32, device=m.device)))
+        ties = max((len(t[2]) for t in self._ties), default=0)
+        self._tie_marched = wp.zeros(ties, dtype=wp.int32, device=m.device)
+        self._tie_before = wp.zeros(ties, dtype=wp.int32, device=m.device)
+
+    def _order_ties(self, which) -> None:
+        """Sort the tie block of the first-stage nodes of the lights in `which` (see
+        order_first_stage): those the stage marches at the current points first, each part in
+        index order. On the current stream, one light after the other (they share the scratch)."""
+        m = self.model
+        for k, first, ties in self._ties:
+            if k not in which:
+                continue
+            n = ties.shape[0]
+            marched, before = self._tie_marched[:n], self._tie_before[:n]
+            wp.launch(optics.surface_stage_marches, dim=n,
+                      inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
+                              m.node_element_corner, ties, wp.vec3(*self.lights[k].toward_light), int(self.self_shadowing)],
+                      outputs=[marched], device=m.device)
+            wp.utils.array_scan(marched, before, inclusive=False)
+            wp.launch(optics.partition_marched, dim=n, inputs=[ties, marched, before, first],
+                      outputs=[self.surface_nodes[k]], device=m.device)
+            self.kernel_launches["order"] += 1
 
     def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
         """Each boundary node's block in the first stage's GPU order (see _surface_nodes) at the
@@ -312,6 +344,7 @@ class LightTransport:
         if not stale:
             return
         self._prepare(state)
+        self._order_ties(stale)
         if self.transport == "recursion":
             for k in stale:
                 self._solve_recursion(k)

@@ -758,25 +758,46 @@ def test_cpu_thread_count_follows_the_environment(monkeypatch):
 @pytest.mark.parametrize("direction, self_shadowing", [((1.0, 0.2, -0.3), True), ((1.0, 0.0, 0.0), False)])
 def test_surface_march_gpu_order_is_a_permutation_that_changes_nothing(device, direction, self_shadowing):
     """The GPU's first-stage order holds the same boundary nodes in three blocks: those the stage
-    marches at rest (on no face along the light), the nodes of faces along the light (the top
-    and side faces under a horizontal lamp along the lattice, a tie the deformation decides),
-    the rest; and it gives the same depths as index order."""
+    marches at rest (on no face along the light), the ties: the nodes of faces along the light
+    (the top and side faces under a horizontal lamp along the lattice), then the rest. Each update
+    sorts the ties again, those the stage marches at the current shape first: here the posts bend
+    on an arc, which tilts their top faces and changes which ties march. At rest and bent the
+    order gives index order's depths."""
     model = post(device, size=12.0, height=15.0, centers=((0.0, 0.0), (30.0, 0.0)))
+    X = model.mesh.rest_positions
+    radius, center_x = 40.0, np.where(X[:, 0] < 15.0, 0.0, 30.0)  # each post bends towards -x (the lamp)
+    angle, arm = X[:, 2] / radius, radius + (X[:, 0] - center_x)
+    bent = np.stack([center_x - radius + arm * np.cos(angle), X[:, 1], arm * np.sin(angle)], axis=1)
     state = State(model, trans_fraction=np.linspace(0.3, 1.0, model.node_count))
     light = _lights_of(model, direction, state, "surface_march", self_shadowing=self_shadowing)
-    depth = light.optical_depth[0].numpy().copy()
     boundary = np.unique(model.mesh.boundary_quads).astype(np.int32)
-    ordered = light._surface_nodes(boundary, light.lights[0], gpu_order=True).numpy()
-    assert sorted(ordered.tolist()) == boundary.tolist()
-    along = np.isin(ordered, faces_along(model.mesh, light.lights[0].toward_light))
-    marched = (light.outside_ready.numpy()[ordered] != 0) & ~along  # at rest, as here
-    block = np.where(marched, 0, np.where(along, 1, 2))
-    assert marched.any() and np.all(np.diff(block) >= 0)
+    along = np.isin(boundary, faces_along(model.mesh, light.lights[0].toward_light))
     assert along.any() == (direction[1] == 0.0)
-    light.surface_nodes[0] = wp.array(ordered, dtype=wp.int32, device=device)
-    light.invalidate()
-    light.optical_depths(state, [0])
-    np.testing.assert_array_equal(light.optical_depth[0].numpy(), depth)
+    for shape in (X, bent):
+        state.positions.assign(shape)
+        light.order_first_stage(gpu_order=False)
+        light.invalidate()
+        light.optical_depths(state, [0])
+        depth, ready = light.optical_depth[0].numpy().copy(), light.outside_ready.numpy().copy()
+        light.order_first_stage(gpu_order=True)
+        light.invalidate()
+        light.optical_depths(state, [0])
+        np.testing.assert_array_equal(light.optical_depth[0].numpy(), depth)
+        ordered = light.surface_nodes[0].numpy()
+        assert sorted(ordered.tolist()) == boundary.tolist()
+        tie = np.isin(ordered, boundary[along])
+        marched = ready[ordered] != 0
+        block = np.where(tie, 1, np.where(marched, 0, 2))
+        assert np.all(np.diff(block) >= 0) and marched[block == 0].all()
+        if tie.any():
+            ties = ordered[tie]
+            assert np.all(np.diff(marched[tie].astype(int)) <= 0)  # the marched ties first
+            for part in (ties[marched[tie]], ties[~marched[tie]]):
+                assert np.all(np.diff(part) > 0)  # each part in index order
+            if shape is X:
+                marched_at_rest = set(ties[marched[tie]].tolist())
+            else:
+                assert set(ties[marched[tie]].tolist()) != marched_at_rest
 
 
 def test_surface_march_without_a_bvh_is_the_march_in_one_stage(device, rng):
