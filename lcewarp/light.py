@@ -235,7 +235,7 @@ class LightTransport:
         from 1.33e5 to 2.32e5; in their own block, to 1.64e5 (1.37e5 at rest). Each update then
         sorts the ties again, those the stage marches at the current shape first
         (_order_ties): in the warp model after 20 s lit the ties' warps cost 2.48e4 instead of
-        4.29e4 (6.9e3 against 1.82e4 at rest), the stage 1.49e5 instead of 1.67e5. The CPU keeps
+        4.29e4 (6.9e3 against 1.82e4 at rest), the stage 1.49e5 instead of 1.69e5. The CPU keeps
         index order, which splits the work evenly between its threads."""
         m = self.model
         boundary = np.unique(m.mesh.boundary_quads).astype(np.int32)
