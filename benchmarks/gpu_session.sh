@@ -254,7 +254,7 @@ issue3ab)
   # this tree's then the older one's, the CUDA light tests, then issue3's other runs (~5 min).
   T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts or gpu_order"
-  T=150 run env PYTHONPATH="$BASELINE" python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 \
+  T=150 run env PYTHONPATH="$BASELINE${PYTHONPATH:+:$PYTHONPATH}" python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 \
     --transport surface_march
   T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
