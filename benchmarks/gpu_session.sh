@@ -50,6 +50,19 @@ set -u
 stage=$1; out=$2
 log="$out/$stage.txt"
 run() { echo "### $*" | tee -a "$log"; timeout "$T" "$@" 2>&1 | grep -v "^Module " | tee -a "$log"; }
+# The 400-post run's light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s);
+# arguments before the command (e.g. env PYTHONPATH=...) run it under another tree.
+bent_light() {
+  T=150 run "$@" python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
+}
+# Its breakdown: the lights in turn (streams off), kernel by kernel with the structure bounds' nodes
+# per thread, and why the first stage grows after a lit step (without casts, rest shape, BVH
+# rebuilt, by block).
+light_breakdown() {
+  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
+  T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
+  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
+}
 # The 400-post showcase, 120 s lit + 120 s dark, into $HOME/<dir> (extra --set arguments after it),
 # then its pictures to OUT. --resume: a call cut short by its limit leaves a valid file; the next
 # call continues it.
@@ -251,14 +264,11 @@ streams)
 issue3ab)
   # Issue 3's last item against an older tree (BASELINE: a folder holding its lcewarp package,
   # e.g. git archive REV lcewarp kernels, kernels moved into lcewarp/): the light of bent posts,
-  # this tree's then the older one's, the CUDA light tests, then issue3's other runs (~5 min).
-  T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
-  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts or gpu_order"
-  T=150 run env PYTHONPATH="$BASELINE${PYTHONPATH:+:$PYTHONPATH}" python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 \
-    --transport surface_march
-  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
-  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
-  T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
+  # this tree's then the older one's, the CUDA light tests, then issue3's breakdown (~5 min).
+  bent_light
+  T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
+  bent_light env PYTHONPATH="$BASELINE${PYTHONPATH:+:$PYTHONPATH}"
+  light_breakdown
   ;;
 final|issue3)
   # streams' most wanted first, for a short device call: the run's light with session 11's light
@@ -266,13 +276,8 @@ final|issue3)
   # (issue3 stops there, ~5 min), then the mechanics' A/Bs (final, ~6 min).
   T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march
   T=90 run python3 -m pytest -q -p no:cacheprovider tests/test_light.py -k "cuda or streams or where_the_posts"
-  # the same light once the posts have bent (three lit steps of 20 s: t = 0, 20, 40, 60 s)
-  T=150 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 3 --dt 20 --transport surface_march
-  T=90 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --one-light-at-a-time
-  # kernel by kernel, with the structure bounds' nodes per thread
-  T=120 run python3 benchmarks/light_profile.py --device cuda --posts 400 --constructors none
-  # why the first stage grows after a lit step (without casts, rest shape, BVH rebuilt, by block)
-  T=120 run python3 benchmarks/light_in_run.py --device cuda --posts 400 --steps 1 --transport surface_march --decompose
+  bent_light
+  light_breakdown
   if [ "$stage" = final ]; then
     T=40 run python3 benchmarks/profile_newton.py --device cuda --case warm --repeats 5
     T=90 run python3 benchmarks/bench_mechanics.py --device cuda --posts 1 100 --preconditioners multigrid --lanes-max-rows 0,32768

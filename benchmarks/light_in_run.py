@@ -10,7 +10,8 @@ time: the surface march's two stages per light) and each light's steps per ray.
 --warp-model (any device, for the surface march) also prints what the first stage costs a GPU in
 a model: its rays in the GPU's launch order (LightTransport.order_first_stage with gpu_order, the
 ties sorted at the current shape), in warps of 32, each warp costing its longest ray, a BVH cast
-weighing 8 hexes; the sum over warps and the longest warp (the serial tail). On the CPU this shows what a GPU run would.
+weighing 8 hexes; the sum over warps and the longest warp (the serial tail). On the CPU this shows
+what a GPU run would.
 
 --decompose times light 0's first stage (the surface march's, the one that grows as the posts
 bend) in variants that tell why it grows: without its BVH casts; with the fresh material's

@@ -263,25 +263,27 @@ class LightTransport:
                 continue
             n = ties.shape[0]
             marched, before = self._tie_marched[:n], self._tie_before[:n]
-            wp.launch(optics.surface_stage_marches, dim=n,
-                      inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
-                              m.node_element_corner, ties, wp.vec3(*self.lights[k].toward_light), int(self.self_shadowing)],
-                      outputs=[marched], device=m.device)
+            self._first_stage_marches(ties, self.lights[k], marched)
             wp.utils.array_scan(marched, before, inclusive=False)
             wp.launch(optics.partition_marched, dim=n, inputs=[ties, marched, before, first],
                       outputs=[self.surface_nodes[k]], device=m.device)
             self.kernel_launches["order"] += 1
 
-    def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
-        """Each boundary node's block in the first stage's GPU order (see _surface_nodes) at the
-        current points: 0 marched and on no face along the light, 1 on a face along it, 2 the rest."""
+    def _first_stage_marches(self, nodes: wp.array, light, marched: wp.array) -> None:
+        """marched[k] = 1 if the first stage marches nodes[k] for `light` at the current points
+        (optics.surface_stage_marches)."""
         m = self.model
-        nodes = wp.array(boundary, dtype=wp.int32, device=m.device)
-        marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
-        wp.launch(optics.surface_stage_marches, dim=len(boundary),
+        wp.launch(optics.surface_stage_marches, dim=nodes.shape[0],
                   inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
                           m.node_element_corner, nodes, wp.vec3(*light.toward_light), int(self.self_shadowing)],
                   outputs=[marched], device=m.device)
+
+    def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
+        """Each boundary node's block in the first stage's GPU order (see order_first_stage) at the
+        current points: 0 marched and on no face along the light, 1 on a face along it, 2 the rest."""
+        m = self.model
+        marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
+        self._first_stage_marches(wp.array(boundary, dtype=wp.int32, device=m.device), light, marched)
         along = np.zeros(m.node_count, dtype=bool)
         along[faces_along(m.mesh, light.toward_light)] = True
         return np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
