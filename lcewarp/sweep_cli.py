@@ -112,16 +112,9 @@ def _report(result) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m lcewarp.sweep_cli SWEEP.toml ...`` (the same as ``lcewarp sweep``)."""
-    from lcewarp.scene import SceneError
+    from lcewarp import cli
 
-    parser = argparse.ArgumentParser(prog="lcewarp")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except SceneError as err:
-        print(f"lcewarp: {err}", file=sys.stderr)
-        return 2
+    return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
