@@ -45,12 +45,26 @@ def lattice(posts: int) -> tuple[int, int]:
 def array_scene(posts: int, a) -> dict:
     rows, cols = lattice(posts)
     return {
-        "simulation": {"name": f"bench-{posts}", "duration": (a.warmup + 2 * a.steps + 1) * a.dt, "dt": a.dt,
-                       "voxel": a.voxel, "coupling": a.coupling, "rtol": a.rtol,
-                       "stiffness_precision": a.stiffness_precision,
-                       "light_transport": a.light_transport},
-        "structures": [{"type": "array", "layout": "square", "rows": rows, "cols": cols, "spacing": a.spacing,
-                        "post": {"shape": "circle", "size": a.size, "height": a.height}}],
+        "simulation": {
+            "name": f"bench-{posts}",
+            "duration": (a.warmup + 2 * a.steps + 1) * a.dt,
+            "dt": a.dt,
+            "voxel": a.voxel,
+            "coupling": a.coupling,
+            "rtol": a.rtol,
+            "stiffness_precision": a.stiffness_precision,
+            "light_transport": a.light_transport,
+        },
+        "structures": [
+            {
+                "type": "array",
+                "layout": "square",
+                "rows": rows,
+                "cols": cols,
+                "spacing": a.spacing,
+                "post": {"shape": "circle", "size": a.size, "height": a.height},
+            }
+        ],
         "lights": [{"direction": [1.0, 0.0, 0.0], "intensity": a.intensity, "lamp_pair": True, "half_angle": 1.0}],
         "output": {"frame_every": a.dt, "usd": False, "xdmf": False, "plots": False},
     }
@@ -133,19 +147,30 @@ def main():
     p.add_argument("--dt", type=float, default=1.0, help="s")
     p.add_argument("--coupling", default="split", choices=["split", "predictor-corrector"])
     p.add_argument("--rtol", type=float, default=1e-6, help="equilibrium residual (the showcase scene uses 1e-4)")
-    p.add_argument("--stiffness-precision", default="float64", choices=["float64", "float32"],
-                   help="storage of the stiffness blocks (half the traffic of every matrix product in float32)")
-    p.add_argument("--light-transport", default=SimulationSection.model_fields["light_transport"].default,
-                   choices=["march", "surface_march", "recursion"], help="default: a scene's")
+    p.add_argument(
+        "--stiffness-precision",
+        default="float64",
+        choices=["float64", "float32"],
+        help="storage of the stiffness blocks (half the traffic of every matrix product in float32)",
+    )
+    p.add_argument(
+        "--light-transport",
+        default=SimulationSection.model_fields["light_transport"].default,
+        choices=["march", "surface_march", "recursion"],
+        help="default: a scene's",
+    )
     p.add_argument("--steps", type=int, default=5, help="timed steps (each of the two passes)")
     p.add_argument("--warmup", type=int, default=2, help="untimed steps first")
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
     rows = [run_case(device, n, a) for n in a.posts]
-    print_table(f"arrays of circular posts ({a.size:g} um x {a.height:g} um, {a.spacing:g} um apart), "
-                f"{a.voxel:g} um voxels, lamp pair {a.intensity:g} mW/cm^2, dt = {a.dt:g} s, {a.coupling}, rtol {a.rtol:g}, "
-                f"{a.stiffness_precision} stiffness, light {a.light_transport}", rows)
+    print_table(
+        f"arrays of circular posts ({a.size:g} um x {a.height:g} um, {a.spacing:g} um apart), "
+        f"{a.voxel:g} um voxels, lamp pair {a.intensity:g} mW/cm^2, dt = {a.dt:g} s, {a.coupling}, rtol {a.rtol:g}, "
+        f"{a.stiffness_precision} stiffness, light {a.light_transport}",
+        rows,
+    )
 
 
 if __name__ == "__main__":

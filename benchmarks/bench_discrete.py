@@ -40,8 +40,14 @@ def square_array(count: int, pitch: float = 75.0) -> PostArray:
 
 
 def run_case(device: str, posts: int, steps: int, light: str, kinetics: bool, dt: float = 0.1) -> dict:
-    m = DiscreteModel(square_array(posts), [DirectionalLight(LIGHTS[light], 115.0)], kinetics=kinetics, response_time=10.0,
-                      dt_max=dt, device=device)
+    m = DiscreteModel(
+        square_array(posts),
+        [DirectionalLight(LIGHTS[light], 115.0)],
+        kinetics=kinetics,
+        response_time=10.0,
+        dt_max=dt,
+        device=device,
+    )
     m.advance(3 * dt)  # compile, capture
     wp.synchronize_device(device)
     t0, start = m.time, time.perf_counter()
@@ -67,11 +73,18 @@ def main():
     p.add_argument("--posts", type=int, nargs="+", default=[10000])
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--lights", nargs="+", default=["row", "diagonal"], choices=sorted(LIGHTS))
-    p.add_argument("--activation", nargs="+", default=["photostationary", "kinetics"], choices=["photostationary", "kinetics"])
+    p.add_argument(
+        "--activation", nargs="+", default=["photostationary", "kinetics"], choices=["photostationary", "kinetics"]
+    )
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    rows = [run_case(device, n, a.steps, light, act == "kinetics") for n in a.posts for light in a.lights for act in a.activation]
+    rows = [
+        run_case(device, n, a.steps, light, act == "kinetics")
+        for n in a.posts
+        for light in a.lights
+        for act in a.activation
+    ]
     print_table(f"discrete model, RK4, dt = 0.1 s, {a.steps} steps", rows)
 
 

@@ -30,9 +30,22 @@ def scene(kind: str, device: str):
     if kind == "lone post":
         structures = [{"type": "post", "size": 30.0, "height": 150.0, "director": {"theta": 52.0, "phi": 90.0}}]
     else:
-        structures = [{"type": "post", "size": 30.0, "height": 150.0, "center": [300.0 * (k % 4), 300.0 * (k // 4)], "name": f"p{k}"} for k in range(16)]
-    return {"simulation": {"duration": 20.0, "dt": 1.0, "device": device}, "structures": structures,
-            "lights": [{"direction": [0.0, -1.0, 0.0], "intensity": 115.0}], "output": {"usd": False, "xdmf": False, "plots": False}}
+        structures = [
+            {
+                "type": "post",
+                "size": 30.0,
+                "height": 150.0,
+                "center": [300.0 * (k % 4), 300.0 * (k // 4)],
+                "name": f"p{k}",
+            }
+            for k in range(16)
+        ]
+    return {
+        "simulation": {"duration": 20.0, "dt": 1.0, "device": device},
+        "structures": structures,
+        "lights": [{"direction": [0.0, -1.0, 0.0], "intensity": 115.0}],
+        "output": {"usd": False, "xdmf": False, "plots": False},
+    }
 
 
 def per_step(data, overrides, device):
@@ -59,8 +72,14 @@ def main():
     for kind in a.cases.replace("post,16", "post;16").split(";"):
         auto, ran = per_step(scene(kind, device), [], device)
         forced, _ = per_step(scene(kind, device), FORCED, device)
-        rows.append({"scene": kind, "auto ms/step": f"{1e3 * auto:.1f}", "all on ms/step": f"{1e3 * forced:.1f}",
-                     "auto ran": ", ".join(k for k in ran if "shadow" in k) or "no BVH"})
+        rows.append(
+            {
+                "scene": kind,
+                "auto ms/step": f"{1e3 * auto:.1f}",
+                "all on ms/step": f"{1e3 * forced:.1f}",
+                "auto ran": ", ".join(k for k in ran if "shadow" in k) or "no BVH",
+            }
+        )
     print(device_line(device))
     print_table("effects: auto versus forced on (3 um voxels, dt = 1 s)", rows)
 

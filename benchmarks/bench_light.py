@@ -27,8 +27,17 @@ from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 
-def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 0.0, -0.1), fresh: bool = False,
-             shape: str = "square", bvh: str | None = None, self_shadowing: bool = True, light_cutoff: float = 1e-11):
+def run_case(
+    device: str,
+    posts: int,
+    transport: str = "march",
+    direction=(1.0, 0.0, -0.1),
+    fresh: bool = False,
+    shape: str = "square",
+    bvh: str | None = None,
+    self_shadowing: bool = True,
+    light_cutoff: float = 1e-11,
+):
     mesh = post_array_mesh(posts, spacing=75.0, shape=shape)
     model = Model(mesh, device=device)
     lights = lamp_pair(direction, 42.0)
@@ -42,8 +51,11 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
     reference = state.intensity.numpy().copy()
     # The reference stops rays at depth 25; a row's light cutoff stops them at ln(1/cutoff).
     depth = math.log(1.0 / light_cutoff)
-    light = (exact if transport == "march" and light_cutoff <= 1e-11 else
-             LightTransport(model, lights, transport=transport, max_optical_depth=depth, **options))
+    light = (
+        exact
+        if transport == "march" and light_cutoff <= 1e-11
+        else LightTransport(model, lights, transport=transport, max_optical_depth=depth, **options)
+    )
 
     def step():
         light.invalidate()
@@ -66,7 +78,9 @@ def run_case(device: str, posts: int, transport: str = "march", direction=(1.0, 
         "light ms/step (2 src)": f"{1e3 * step_s:.2f}",
         "node rays/s": f"{rays / step_s:.3g}",
         "refit ms": f"{1e3 * refit_s:.3f}",
-        "hexes + casts per ray (mean/max) or sweeps": f"{steps.mean():.1f}/{steps.max()}" if marched else f"{steps[0]} sweeps",
+        "hexes + casts per ray (mean/max) or sweeps": f"{steps.mean():.1f}/{steps.max()}"
+        if marched
+        else f"{steps[0]} sweeps",
         "casts per ray": f"{casts:.2f}",
     }
 
@@ -76,24 +90,46 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, nargs="+", default=[1])
     p.add_argument("--transports", default="march,surface_march,recursion")
-    p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, -0.1],
-                   help="lamp propagation direction (default: along +x, 5.7 deg down; 1 0 0 is horizontal, in the node layers)")
-    p.add_argument("--fresh", action="store_true", help="trans fraction 1 everywhere (the first step) instead of random 0.3-1")
+    p.add_argument(
+        "--direction",
+        type=float,
+        nargs=3,
+        default=[1.0, 0.0, -0.1],
+        help="lamp propagation direction (default: along +x, 5.7 deg down; 1 0 0 is horizontal, in the node layers)",
+    )
+    p.add_argument(
+        "--fresh", action="store_true", help="trans fraction 1 everywhere (the first step) instead of random 0.3-1"
+    )
     p.add_argument("--shape", default="square", choices=["square", "circle"])
-    p.add_argument("--no-self-shadowing", action="store_true",
-                   help="pass hits on a ray's own post through, as runs of straight posts do (auto effects)")
-    p.add_argument("--light-cutoffs", default="1e-11",
-                   help="comma list of simulation.light_cutoff values (rays stop below this fraction of I0)")
-    p.add_argument("--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: LightTransport's, sah)")
+    p.add_argument(
+        "--no-self-shadowing",
+        action="store_true",
+        help="pass hits on a ray's own post through, as runs of straight posts do (auto effects)",
+    )
+    p.add_argument(
+        "--light-cutoffs",
+        default="1e-11",
+        help="comma list of simulation.light_cutoff values (rays stop below this fraction of I0)",
+    )
+    p.add_argument(
+        "--bvh", default=None, help="BVH constructor (sah, median, lbvh, cubql; default: LightTransport's, sah)"
+    )
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
-    rows = [run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing, float(c))
-            for n in a.posts for t in a.transports.split(",") for c in a.light_cutoffs.split(",")]
-    print_table(f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
-                f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'sah (default)'}, "
-                f"self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, float64 depths); "
-                "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)", rows)
+    rows = [
+        run_case(device, n, t, tuple(a.direction), a.fresh, a.shape, a.bvh, not a.no_self_shadowing, float(c))
+        for n in a.posts
+        for t in a.transports.split(",")
+        for c in a.light_cutoffs.split(",")
+    ]
+    print_table(
+        f"light transport, {a.shape} posts, lamp pair along {tuple(a.direction)}, "
+        f"{'fresh material' if a.fresh else 'random trans 0.3-1'}, BVH {a.bvh or 'sah (default)'}, "
+        f"self-shadowing {'off' if a.no_self_shadowing else 'on'} (float32 geometry, float64 depths); "
+        "recursion: warm-started Jacobi sweeps (the step's own time, after a first solve)",
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -57,13 +57,13 @@ def inside_lengths(intersector, surface, points: np.ndarray, direction: np.ndarr
     end = np.searchsorted(ray, np.arange(len(points)), side="right")
     tol = 1e-6 * far
     for i in range(len(points)):  # the per-ray bookkeeping of the reference caster, not the product
-        ts, es = t[start[i]:end[i]], enters[start[i]:end[i]]
+        ts, es = t[start[i] : end[i]], enters[start[i] : end[i]]
         depth, entered_at, k = 0, 0.0, 0
         while k < len(ts) and ts[k] < far - tol:  # crossings before the node (its own face excluded)
             j = k
             while j + 1 < len(ts) and ts[j + 1] - ts[k] < tol:
                 j += 1
-            net = int(np.sign(es[k:j + 1].sum()))
+            net = int(np.sign(es[k : j + 1].sum()))
             if net > 0 and depth == 0:
                 entered_at = ts[k]
             if net < 0 and depth == 1:

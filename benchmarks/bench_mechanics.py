@@ -38,8 +38,14 @@ def activation(mesh, cis):
     return np.where(x > xmax[s] - 6.0 - 1e-9, 1.0 - cis, 1.0)
 
 
-def run_case(device: str, posts: int, bandwidth: float, preconditioner: str = "jacobi", precision: str = "float64",
-             lanes_max_rows: int | None = None):
+def run_case(
+    device: str,
+    posts: int,
+    bandwidth: float,
+    preconditioner: str = "jacobi",
+    precision: str = "float64",
+    lanes_max_rows: int | None = None,
+):
     if lanes_max_rows is not None:
         lcewarp_device.LANES_MAX_ROWS = lanes_max_rows
     t0 = time.perf_counter()
@@ -105,16 +111,24 @@ def main():
     p.add_argument("--posts", type=int, nargs="+", default=[1])
     p.add_argument("--preconditioners", default="jacobi,multigrid")
     p.add_argument("--precisions", default="float64", help="stiffness storage: float64,float32")
-    p.add_argument("--lanes-max-rows", default=None,
-                   help="CUDA: comma-separated values of lcewarp.device.LANES_MAX_ROWS to compare (0: a thread per row)")
+    p.add_argument(
+        "--lanes-max-rows",
+        default=None,
+        help="CUDA: comma-separated values of lcewarp.device.LANES_MAX_ROWS to compare (0: a thread per row)",
+    )
     a = p.parse_args()
     device = setup(a.device)
     bandwidth = copy_bandwidth(device, 1024 if wp.get_device(device).is_cuda else 256)
     print(device_line(device))
     print(f"measured copy bandwidth: {bandwidth / 1e9:.0f} GB/s (read + write)")
     lanes = [None] if a.lanes_max_rows is None else [int(v) for v in a.lanes_max_rows.split(",")]
-    rows = [run_case(device, n, bandwidth, pc, sp, ln) for n in a.posts for pc in a.preconditioners.split(",")
-            for sp in a.precisions.split(",") for ln in lanes]
+    rows = [
+        run_case(device, n, bandwidth, pc, sp, ln)
+        for n in a.posts
+        for pc in a.preconditioners.split(",")
+        for sp in a.precisions.split(",")
+        for ln in lanes
+    ]
     print_table("mechanics (30x30x150 um posts, 3 um voxels; forces float64)", rows)
 
 

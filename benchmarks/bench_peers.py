@@ -32,8 +32,14 @@ from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
-PEER_CPU_SECONDS = {"torch-fem (CG+AMG)": 3.87, "jax-fem (PETSc LU)": 18.2, "warp.fem+scipy direct": 20.5,
-                    "scikit-fem (AMG-CG)": 22.3, "torch-fem (direct)": 20.9, "warp.fem (warp CG)": 272.0}
+PEER_CPU_SECONDS = {
+    "torch-fem (CG+AMG)": 3.87,
+    "jax-fem (PETSc LU)": 18.2,
+    "warp.fem+scipy direct": 20.5,
+    "scikit-fem (AMG-CG)": 22.3,
+    "torch-fem (direct)": 20.9,
+    "warp.fem (warp CG)": 272.0,
+}
 
 
 def case(device, n, locking_free, preconditioner, repeats):
@@ -57,9 +63,13 @@ def case(device, n, locking_free, preconditioner, repeats):
             times.append(time.perf_counter() - t0)
         tip = state.displacement(model)[top].mean(axis=0)
     return {
-        "n": n, "element": "locking-free" if locking_free else "plain (as peers)", "preconditioner": preconditioner,
-        "dofs": 3 * mesh.node_count, "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
-        "solve s": f"{statistics.median(times):.3f}", "tip ux um": f"{tip[0]:.4f}",
+        "n": n,
+        "element": "locking-free" if locking_free else "plain (as peers)",
+        "preconditioner": preconditioner,
+        "dofs": 3 * mesh.node_count,
+        "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
+        "solve s": f"{statistics.median(times):.3f}",
+        "tip ux um": f"{tip[0]:.4f}",
     }
 
 

@@ -29,8 +29,13 @@ MAX_HITS = 16
 
 
 @wp.kernel(enable_backward=False)
-def all_hits(bvh: wp.uint64, origins: wp.array(dtype=wp.vec3), direction: wp.vec3, offset: float,
-             hit_t: wp.array2d(dtype=wp.float32)):
+def all_hits(
+    bvh: wp.uint64,
+    origins: wp.array(dtype=wp.vec3),
+    direction: wp.vec3,
+    offset: float,
+    hit_t: wp.array2d(dtype=wp.float32),
+):
     i = wp.tid()
     start = origins[i] + offset * direction
     travelled = float(offset)
@@ -109,8 +114,13 @@ def main():
             if refit:
                 bvh.refit()
             hit_t = wp.full((len(X), MAX_HITS), -1.0, dtype=wp.float32, device=device)
-            wp.launch(all_hits, dim=len(X), inputs=[bvh.id, origins, wp.vec3(*direction), offset],
-                      outputs=[hit_t], device=device)
+            wp.launch(
+                all_hits,
+                dim=len(X),
+                inputs=[bvh.id, origins, wp.vec3(*direction), offset],
+                outputs=[hit_t],
+                device=device,
+            )
             T = hit_t.numpy()
             bad = []
             for i in range(len(X)):
@@ -118,7 +128,9 @@ def main():
                 want = reference[i][:MAX_HITS]
                 if len(got) != len(want) or not np.allclose(got, want, atol=1e-3):
                     bad.append(i)
-            print(f"{constructor:6s} {'after refit ' if refit else 'as built    '}: {len(bad)} of {len(X)} rays differ from brute force")
+            print(
+                f"{constructor:6s} {'after refit ' if refit else 'as built    '}: {len(bad)} of {len(X)} rays differ from brute force"
+            )
             grazes, other = 0, []
             for i in bad:
                 got = merge(T[i][T[i] >= 0], 1e-3)
@@ -126,18 +138,24 @@ def main():
                 extra = [t for t in got if not np.any(np.abs(reference[i] - t) < 1e-3)]
                 # A missed hit is a graze if the ray is outside every post just before and just after
                 # it (it touches an edge: zero length inside); otherwise the tree lost a real entry.
-                real = [t for t in missed if inside(X[i] + (t + 1e-3) * direction) or inside(X[i] + (t - 1e-3) * direction)]
+                real = [
+                    t for t in missed if inside(X[i] + (t + 1e-3) * direction) or inside(X[i] + (t - 1e-3) * direction)
+                ]
                 if not real and not extra:
                     grazes += 1
                 else:
                     P = [X[i] + t * direction for t in real or missed]
                     vertex = min(np.linalg.norm(X - q, axis=1).min() for q in P)
-                    other.append(f"    node {i} at {np.round(X[i], 2)}: tree {np.round(got, 3)}, brute force "
-                                 f"{np.round(reference[i], 3)}; missed entry {vertex:.1e} um from a mesh vertex")
+                    other.append(
+                        f"    node {i} at {np.round(X[i], 2)}: tree {np.round(got, 3)}, brute force "
+                        f"{np.round(reference[i], 3)}; missed entry {vertex:.1e} um from a mesh vertex"
+                    )
             if other:
                 print("\n".join(other[:8]))
-            print(f"    of these, {grazes} only miss hits where the ray touches an edge (zero length inside); "
-                  f"{len(other)} lose a real crossing")
+            print(
+                f"    of these, {grazes} only miss hits where the ray touches an edge (zero length inside); "
+                f"{len(other)} lose a real crossing"
+            )
 
 
 if __name__ == "__main__":

@@ -40,12 +40,20 @@ def copy_bandwidth(device: str, megabytes: int = 1024) -> float:
     return 2 * n * 8 / t
 
 
-def post_array_mesh(count: int, voxel: float = 3.0, spacing: float = 45.0, size: float = 30.0, height: float = 150.0,
-                    shape: str = "square"):
+def post_array_mesh(
+    count: int,
+    voxel: float = 3.0,
+    spacing: float = 45.0,
+    size: float = 30.0,
+    height: float = 150.0,
+    shape: str = "square",
+):
     """`count` identical posts (square or circle) on a square grid (row-major), clamped bases."""
     cols = int(np.ceil(np.sqrt(count)))
     structures = [
-        post_structure(shape, size, height, voxel, center=((k % cols) * spacing, (k // cols) * spacing), name=f"post{k}")
+        post_structure(
+            shape, size, height, voxel, center=((k % cols) * spacing, (k // cols) * spacing), name=f"post{k}"
+        )
         for k in range(count)
     ]
     return build_hex_mesh(structures)

@@ -61,8 +61,16 @@ def main():
                 t = timed(fn, device, repeats=a.repeats)
                 best[threads] = min(best.get(threads, 1e9), t)
             lcedevice.cpu_cores = real_cores
-            rows.append({"posts": posts, "nodes": model.node_count, "part": name, "1 thread ms": f"{1e3 * best[1]:.2f}",
-                         f"{cores} threads ms": f"{1e3 * best[cores]:.2f}", "speed-up": f"{best[1] / best[cores]:.2f}"})
+            rows.append(
+                {
+                    "posts": posts,
+                    "nodes": model.node_count,
+                    "part": name,
+                    "1 thread ms": f"{1e3 * best[1]:.2f}",
+                    f"{cores} threads ms": f"{1e3 * best[cores]:.2f}",
+                    "speed-up": f"{best[1] / best[cores]:.2f}",
+                }
+            )
     print_table(f"CPU parts on 1 and {cores} threads (best of two medians of {a.repeats})", rows)
 
 

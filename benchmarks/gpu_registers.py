@@ -28,8 +28,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp  # noqa: E402
 from common import print_table  # noqa: E402
 
-MODULES = ["lcewarp.kernels.hex8", "lcewarp.kernels.coarsening", "lcewarp.kernels.linalg", "lcewarp.kernels.optics",
-           "lcewarp.kernels.isomerization", "lcewarp.kernels.discrete"]
+MODULES = [
+    "lcewarp.kernels.hex8",
+    "lcewarp.kernels.coarsening",
+    "lcewarp.kernels.linalg",
+    "lcewarp.kernels.optics",
+    "lcewarp.kernels.isomerization",
+    "lcewarp.kernels.discrete",
+]
 
 
 def instantiate_overloads() -> None:
@@ -41,22 +47,41 @@ def instantiate_overloads() -> None:
     from lcewarp.state import State
 
     for precision in ("float64", "float32"):
-        scene = load_scene({
-            "simulation": {"name": "registers", "duration": 2.0, "dt": 1.0, "voxel": 6.0, "stiffness_precision": precision},
-            "structures": [{"type": "array", "layout": "string", "count": 2, "spacing": 45.0,
-                            "post": {"shape": "circle", "size": 18.0, "height": 90.0}}],  # > 120 nodes: multigrid levels
-            "lights": [{"direction": [1.0, 0.0, 0.0], "intensity": 42.0, "lamp_pair": True}],
-            "output": {"usd": False, "xdmf": False, "plots": False},
-        })
+        scene = load_scene(
+            {
+                "simulation": {
+                    "name": "registers",
+                    "duration": 2.0,
+                    "dt": 1.0,
+                    "voxel": 6.0,
+                    "stiffness_precision": precision,
+                },
+                "structures": [
+                    {
+                        "type": "array",
+                        "layout": "string",
+                        "count": 2,
+                        "spacing": 45.0,
+                        "post": {"shape": "circle", "size": 18.0, "height": 90.0},
+                    }
+                ],  # > 120 nodes: multigrid levels
+                "lights": [{"direction": [1.0, 0.0, 0.0], "intensity": 42.0, "lamp_pair": True}],
+                "output": {"usd": False, "xdmf": False, "plots": False},
+            }
+        )
         setup = build(scene, "cpu")
         state = State(setup.model)
         setup.simulation.step(state, 1.0)
         # The CPU assembles one element per thread and forms the coarse operator from the blocks;
         # CUDA uses the 36-thread stiffness and the elements route: instantiate those too.
         solver, m = setup.simulation.solver, setup.model
-        wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
-                  inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks], outputs=[solver.values],
-                  device="cpu")
+        wp.launch(
+            hex8.element_stiffness,
+            dim=m.element_count * 36,
+            inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+            outputs=[solver.values],
+            device="cpu",
+        )
         MultigridPreconditioner(solver, galerkin="elements")
 
 
@@ -87,8 +112,11 @@ def main():
                 text = re.sub(r"^\.version \d+\.\d+", f".version {isa[0]}.{isa[1]}", text, count=1, flags=re.M)
                 fixed = Path(tmp) / "assemble.ptx"
                 fixed.write_text(text)
-                log = subprocess.run([a.ptxas, "-v", f"-arch=sm_{a.arch}", "-O3", str(fixed), "-o", str(Path(tmp) / "out.cubin")],
-                                     capture_output=True, text=True)
+                log = subprocess.run(
+                    [a.ptxas, "-v", f"-arch=sm_{a.arch}", "-O3", str(fixed), "-o", str(Path(tmp) / "out.cubin")],
+                    capture_output=True,
+                    text=True,
+                )
                 if log.returncode != 0:
                     sys.exit(f"ptxas failed on {name}:\n{log.stderr[-2000:]}")
                 kernel = None
@@ -99,16 +127,22 @@ def main():
                         continue
                     m = re.search(r"(\d+) bytes stack frame, (\d+) bytes spill stores, (\d+) bytes spill loads", line)
                     if m and kernel is not None:
-                        kernel.update({"stack B": m.group(1), "spill stores B": m.group(2), "spill loads B": m.group(3)})
+                        kernel.update(
+                            {"stack B": m.group(1), "spill stores B": m.group(2), "spill loads B": m.group(3)}
+                        )
                     m = re.search(r"Used (\d+) registers", line)
                     if m and kernel is not None:
                         kernel["registers"] = m.group(1)
                         rows.append(kernel)
                         kernel = None
     rows.sort(key=lambda r: (r["module"], r["kernel"]))
-    print_table(f"CUDA kernels for sm_{a.arch} (warp {wp.__version__}, ptxas ISA {isa[0]}.{isa[1]})",
-                [{k: r.get(k, "") for k in ("module", "kernel", "registers", "spill stores B", "spill loads B", "stack B")}
-                 for r in rows])
+    print_table(
+        f"CUDA kernels for sm_{a.arch} (warp {wp.__version__}, ptxas ISA {isa[0]}.{isa[1]})",
+        [
+            {k: r.get(k, "") for k in ("module", "kernel", "registers", "spill stores B", "spill loads B", "stack B")}
+            for r in rows
+        ],
+    )
 
 
 if __name__ == "__main__":

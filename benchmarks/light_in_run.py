@@ -59,15 +59,22 @@ def warp_model(light, j: int, order: wp.array) -> tuple[float, float]:
 
 
 @wp.kernel(enable_backward=False)
-def cast_from_nodes(points: wp.array(dtype=wp.vec3), nodes: wp.array(dtype=wp.int32), bvh: wp.uint64,
-                    direction: wp.vec3, hit_t: wp.array(dtype=wp.float32)):
+def cast_from_nodes(
+    points: wp.array(dtype=wp.vec3),
+    nodes: wp.array(dtype=wp.int32),
+    bvh: wp.uint64,
+    direction: wp.vec3,
+    hit_t: wp.array(dtype=wp.float32),
+):
     """One BVH ray cast from each node of `nodes` toward the light (what one cast costs)."""
     i = nodes[wp.tid()]
     q = wp.mesh_query_ray(bvh, points[i] + 1.0e-4 * direction, direction, 1.0e7)
     hit_t[i] = wp.where(q.result, q.t, -1.0)
 
 
-def decompose(light, state, boundary: np.ndarray, rest_points: wp.array, rest_bvh: wp.Mesh, rest_blocks: np.ndarray) -> str:
+def decompose(
+    light, state, boundary: np.ndarray, rest_points: wp.array, rest_bvh: wp.Mesh, rest_blocks: np.ndarray
+) -> str:
     """Light 0's first-stage time (ms) in the variants of --decompose, at the current state;
     boundary: the boundary nodes in index order, rest_blocks: the GPU-order block of each at rest
     (LightTransport._surface_blocks)."""
@@ -87,26 +94,44 @@ def decompose(light, state, boundary: np.ndarray, rest_points: wp.array, rest_bv
         return 1e3 * timed(lambda: launch_rows(optics.march_surface_rays, rows, inputs, outputs, m.device), m.device)
 
     fresh = wp.zeros_like(light.attenuation)
-    wp.launch(optics.element_attenuation, dim=m.element_count,
-              inputs=[m.hexes, wp.ones(m.node_count, dtype=wp.float64, device=m.device), 1.0 / m.material.beer_length, 1],
-              outputs=[fresh], device=m.device)
+    wp.launch(
+        optics.element_attenuation,
+        dim=m.element_count,
+        inputs=[m.hexes, wp.ones(m.node_count, dtype=wp.float64, device=m.device), 1.0 / m.material.beer_length, 1],
+        outputs=[fresh],
+        device=m.device,
+    )
     rebuilt = wp.Mesh(points=wp.clone(light.points), indices=m.boundary_triangles, bvh_constructor="sah")
-    rows = {"as run": stage(), "without BVH casts": stage(use_bvh=0), "fresh attenuation": stage(attenuation=fresh),
-            "rest shape": stage(points=rest_points, bvh=rest_bvh.id),
-            "BVH rebuilt": stage(points=rebuilt.points, bvh=rebuilt.id)}
+    rows = {
+        "as run": stage(),
+        "without BVH casts": stage(use_bvh=0),
+        "fresh attenuation": stage(attenuation=fresh),
+        "rest shape": stage(points=rest_points, bvh=rest_bvh.id),
+        "BVH rebuilt": stage(points=rebuilt.points, bvh=rebuilt.id),
+    }
     nodes = order.numpy()
     block_of_run = rest_blocks[np.searchsorted(boundary, nodes)]
     for b in range(3):
         sub = nodes[block_of_run == b]
-        rows[f"block {b} ({len(sub)} nodes)"] = stage(nodes=wp.array(sub, dtype=wp.int32, device=m.device)) if len(sub) else 0.0
+        rows[f"block {b} ({len(sub)} nodes)"] = (
+            stage(nodes=wp.array(sub, dtype=wp.int32, device=m.device)) if len(sub) else 0.0
+        )
     block_now = light._surface_blocks(boundary, light.lights[j])
     rows[f"GPU order of this shape ({int((block_now != rest_blocks).sum())} nodes change block)"] = stage(
-        nodes=wp.array(boundary[np.argsort(block_now, kind="stable")], dtype=wp.int32, device=m.device))
+        nodes=wp.array(boundary[np.argsort(block_now, kind="stable")], dtype=wp.int32, device=m.device)
+    )
     hit = wp.zeros(m.node_count, dtype=wp.float32, device=m.device)
     w = wp.vec3(*light.lights[j].toward_light)
-    for name, points, bvh in (("bare casts", light.points, light.bvh), ("bare casts, rest shape", rest_points, rest_bvh)):
-        rows[name] = 1e3 * timed(lambda points=points, bvh=bvh: wp.launch(
-            cast_from_nodes, dim=order.shape[0], inputs=[points, order, bvh.id, w], outputs=[hit], device=m.device), m.device)
+    for name, points, bvh in (
+        ("bare casts", light.points, light.bvh),
+        ("bare casts, rest shape", rest_points, rest_bvh),
+    ):
+        rows[name] = 1e3 * timed(
+            lambda points=points, bvh=bvh: wp.launch(
+                cast_from_nodes, dim=order.shape[0], inputs=[points, order, bvh.id, w], outputs=[hit], device=m.device
+            ),
+            m.device,
+        )
     light.invalidate()
     return ", ".join(f"{k} {v:.3f}" for k, v in rows.items())
 
@@ -116,21 +141,40 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--steps", type=int, default=3)
-    p.add_argument("--dt", type=float, default=1.0, help="s per lit step between light updates (larger: bent posts sooner)")
+    p.add_argument(
+        "--dt", type=float, default=1.0, help="s per lit step between light updates (larger: bent posts sooner)"
+    )
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
-    p.add_argument("--transport", default=SimulationSection.model_fields["light_transport"].default,
-                   help="simulation.light_transport (march, surface_march, recursion; default: a scene's)")
+    p.add_argument(
+        "--transport",
+        default=SimulationSection.model_fields["light_transport"].default,
+        help="simulation.light_transport (march, surface_march, recursion; default: a scene's)",
+    )
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
     p.add_argument("--warp-model", action="store_true", help="the surface march's first stage in a GPU warp model")
     p.add_argument("--decompose", action="store_true", help="light 0's first stage in variants (see above)")
-    p.add_argument("--one-light-at-a-time", action="store_true",
-                   help="CUDA: march the lights in turn on one stream (the A/B of LightTransport.concurrent)")
+    p.add_argument(
+        "--one-light-at-a-time",
+        action="store_true",
+        help="CUDA: march the lights in turn on one stream (the A/B of LightTransport.concurrent)",
+    )
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
-    opts = types.SimpleNamespace(warmup=0, steps=a.steps, dt=a.dt, voxel=3.0, coupling="split", rtol=1e-6, spacing=75.0,
-                                 size=30.0, height=150.0, intensity=42.0, stiffness_precision="float64",
-                                 light_transport=a.transport)
+    opts = types.SimpleNamespace(
+        warmup=0,
+        steps=a.steps,
+        dt=a.dt,
+        voxel=3.0,
+        coupling="split",
+        rtol=1e-6,
+        spacing=75.0,
+        size=30.0,
+        height=150.0,
+        intensity=42.0,
+        stiffness_precision="float64",
+        light_transport=a.transport,
+    )
     scene = array_scene(a.posts, opts)
     scene["lights"][0]["direction"] = list(a.direction)
     if a.light_cutoff is not None:
@@ -171,32 +215,53 @@ def main():
             wp.synchronize_device(device)
             best = min(best, time.perf_counter() - t0)
         steps = light.path_steps.numpy() + light.bvh_queries.numpy()
-        print(f"t = {k * a.dt:g} s: light update {1e3 * best:.2f} ms, steps per ray (hexes + BVH casts, last light) mean "
-              f"{steps.mean():.1f} max {steps.max()}, of which BVH casts mean {light.bvh_queries.numpy().mean():.2f}; "
-              f"rays over 200 steps: {(steps > 200).sum()}", flush=True)
+        print(
+            f"t = {k * a.dt:g} s: light update {1e3 * best:.2f} ms, steps per ray (hexes + BVH casts, last light) mean "
+            f"{steps.mean():.1f} max {steps.max()}, of which BVH casts mean {light.bvh_queries.numpy().mean():.2f}; "
+            f"rays over 200 steps: {(steps > 200).sum()}",
+            flush=True,
+        )
         for name, mask in where.items():
             sub = steps[mask]
-            print(f"    {name:14s}: {mask.sum():8d} nodes, steps mean {sub.mean():6.1f} max {sub.max():5d}, "
-                  f"over 200: {(sub > 200).sum()}", flush=True)
+            print(
+                f"    {name:14s}: {mask.sum():8d} nodes, steps mean {sub.mean():6.1f} max {sub.max():5d}, "
+                f"over 200: {(sub > 200).sum()}",
+                flush=True,
+            )
         if wp.get_device(device).is_cuda:
             light.invalidate()
             with wp.ScopedTimer("light", cuda_filter=wp.TIMING_KERNEL, synchronize=True, print=False) as timer:
                 light.update(state, k * a.dt)
-            print("    kernels (ms): " + ", ".join(f"{r.name.replace('forward kernel ', '')} {r.elapsed:.3f}"
-                                                    for r in timer.timing_results), flush=True)
+            print(
+                "    kernels (ms): "
+                + ", ".join(f"{r.name.replace('forward kernel ', '')} {r.elapsed:.3f}" for r in timer.timing_results),
+                flush=True,
+            )
         light._prepare(state)
         for j in range(len(light.lights)):
             light._march(j)
             per = light.path_steps.numpy() + light.bvh_queries.numpy()
-            print(f"    light {j}: steps per ray mean {per.mean():.2f} max {per.max()}, over 100: {(per > 100).sum()}",
-                  flush=True)
+            print(
+                f"    light {j}: steps per ray mean {per.mean():.2f} max {per.max()}, over 100: {(per > 100).sum()}",
+                flush=True,
+            )
         if a.warp_model and light.surface_stages:
-            print("    warp model of the first stage (GPU order): " + "; ".join(
-                f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}" for j, w in
-                enumerate(warp_model(light, j, light.surface_nodes[j]) for j in range(len(light.lights)))), flush=True)
+            print(
+                "    warp model of the first stage (GPU order): "
+                + "; ".join(
+                    f"light {j}: warp sum {w[0]:.3g}, longest warp {w[1]:.0f}"
+                    for j, w in enumerate(
+                        warp_model(light, j, light.surface_nodes[j]) for j in range(len(light.lights))
+                    )
+                ),
+                flush=True,
+            )
         if a.decompose:
-            print("    first stage of light 0 (ms): " + decompose(light, state, boundary_nodes, rest_points, rest_bvh, rest_blocks),
-                  flush=True)
+            print(
+                "    first stage of light 0 (ms): "
+                + decompose(light, state, boundary_nodes, rest_points, rest_bvh, rest_blocks),
+                flush=True,
+            )
         if k < a.steps:
             sim.step(state, a.dt)
 

@@ -22,8 +22,8 @@ import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
 
-from lcewarp.kernels import optics  # noqa: E402
 from lcewarp.device import cpu_chunks  # noqa: E402
+from lcewarp.kernels import optics  # noqa: E402
 from lcewarp.light import BOUNDS_CHUNK, MIN_RAYS_PER_THREAD, LightTransport, lamp_pair  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
@@ -49,8 +49,11 @@ def main():
     p.add_argument("--posts", type=int, default=400)
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
     p.add_argument("--repeats", type=int, default=10)
-    p.add_argument("--constructors", default="lbvh,sah,median,cubql",
-                   help="BVH constructors of the last table (none: skip it; sah and median build on the host, slowly)")
+    p.add_argument(
+        "--constructors",
+        default="lbvh,sah,median,cubql",
+        help="BVH constructors of the last table (none: skip it; sah and median build on the host, slowly)",
+    )
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device))
@@ -62,9 +65,11 @@ def main():
     n = model.node_count
     hexes = light.path_steps.numpy().copy()
     casts = light.bvh_queries.numpy().copy()
-    print(f"{a.posts} posts, {n} nodes, {len(model.mesh.boundary_quads) * 2} boundary triangles; per ray (light 2): "
-          f"hexes mean {hexes.mean():.1f} max {hexes.max()}, BVH casts mean {casts.mean():.2f} max {casts.max()}, "
-          f"warp efficiency {warp_efficiency(hexes + casts):.2f}")
+    print(
+        f"{a.posts} posts, {n} nodes, {len(model.mesh.boundary_quads) * 2} boundary triangles; per ray (light 2): "
+        f"hexes mean {hexes.mean():.1f} max {hexes.max()}, BVH casts mean {casts.mean():.2f} max {casts.max()}, "
+        f"warp efficiency {warp_efficiency(hexes + casts):.2f}"
+    )
 
     def launch(kernel, inputs, outputs, block_dim=256):
         return lambda: wp.launch(kernel, dim=n, inputs=inputs, outputs=outputs, device=device, block_dim=block_dim)
@@ -79,26 +84,49 @@ def main():
 
     row("whole update (2 lights)", lambda: (light.invalidate(), light.update(state, 0.0)))
     row("float32 points", launch(optics.boundary_points_f32, [state.positions], [light.points]))
-    row("attenuation", lambda: wp.launch(optics.element_attenuation, dim=m.element_count,
-                                         inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, 1],
-                                         outputs=[light.attenuation], device=device))
+    row(
+        "attenuation",
+        lambda: wp.launch(
+            optics.element_attenuation,
+            dim=m.element_count,
+            inputs=[m.hexes, state.trans_fraction, 1.0 / m.material.beer_length, 1],
+            outputs=[light.attenuation],
+            device=device,
+        ),
+    )
     row("BVH refit", light.bvh.refit)
     # The per-structure bounds (lights that skip their own post's box): nodes per thread against
     # threads in flight and atomics per structure.
     for chunk in (256, 64, 32, 16) if light.skips_own_bounds else ():
-        row(f"structure bounds, {chunk} nodes a thread", lambda chunk=chunk: light._structure_bounds(chunk),
-            "the run's" if chunk == BOUNDS_CHUNK else "")
+        row(
+            f"structure bounds, {chunk} nodes a thread",
+            lambda chunk=chunk: light._structure_bounds(chunk),
+            "the run's" if chunk == BOUNDS_CHUNK else "",
+        )
     march = launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out)
     row("march, 1 light", march)
     if device == "cpu":
-        row("march, 1 light, one thread per core", lambda: light._march(1),
-            f"{len(cpu_chunks(n, MIN_RAYS_PER_THREAD))} threads")
+        row(
+            "march, 1 light, one thread per core",
+            lambda: light._march(1),
+            f"{len(cpu_chunks(n, MIN_RAYS_PER_THREAD))} threads",
+        )
     no_bvh = launch(optics.march_optical_depth, light.march_inputs(1, use_bvh=False) + [0], march_out)
     no_bvh()
-    row("march without BVH, 1 light", no_bvh, f"hexes mean {light.path_steps.numpy().mean():.1f}: rays end where they leave their post")
-    row("bare BVH cast, 1 per node", launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]))
+    row(
+        "march without BVH, 1 light",
+        no_bvh,
+        f"hexes mean {light.path_steps.numpy().mean():.1f}: rays end where they leave their post",
+    )
+    row(
+        "bare BVH cast, 1 per node",
+        launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]),
+    )
     for block_dim in (64, 128):
-        row(f"march, 1 light, block_dim {block_dim}", launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out, block_dim))
+        row(
+            f"march, 1 light, block_dim {block_dim}",
+            launch(optics.march_optical_depth, light.march_inputs(1) + [0], march_out, block_dim),
+        )
     row("intensity sum", launch(optics.accumulate_intensity, [light.optical_depth[1], 21.0], [state.intensity]))
     print_table("light update, one kernel at a time", rows)
 
@@ -110,15 +138,20 @@ def main():
     hex_steps = float(light.path_steps.numpy().sum())
     casts_total = float(light.bvh_queries.numpy().sum())
     march_s = timed(march, device, repeats=a.repeats)
-    bare_s = timed(launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device,
-                   repeats=a.repeats)
+    bare_s = timed(
+        launch(bare_cast, [light.points, light.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]),
+        device,
+        repeats=a.repeats,
+    )
     cast_s = casts_total / n * bare_s
     bandwidth = copy_bandwidth(device, 256)
     gathered = 160.0 * hex_steps / max(march_s - cast_s, 1e-9)
-    print(f"\nroofline (1 light): {hex_steps:.3g} hex steps and {casts_total:.3g} BVH casts in {1e3 * march_s:.2f} ms; "
-          f"the casts at the bare-cast rate would take {1e3 * cast_s:.2f} ms; the rest, {1e3 * (march_s - cast_s):.2f} ms, "
-          f"gathers {gathered / 1e9:.0f} GB/s at 160 B per hex step = {100 * gathered / bandwidth:.0f}% of the measured "
-          f"copy bandwidth ({bandwidth / 1e9:.0f} GB/s)")
+    print(
+        f"\nroofline (1 light): {hex_steps:.3g} hex steps and {casts_total:.3g} BVH casts in {1e3 * march_s:.2f} ms; "
+        f"the casts at the bare-cast rate would take {1e3 * cast_s:.2f} ms; the rest, {1e3 * (march_s - cast_s):.2f} ms, "
+        f"gathers {gathered / 1e9:.0f} GB/s at 160 B per hex step = {100 * gathered / bandwidth:.0f}% of the measured "
+        f"copy bandwidth ({bandwidth / 1e9:.0f} GB/s)"
+    )
 
     rows = []
     reference = light.optical_depth[1].numpy().copy()
@@ -131,24 +164,41 @@ def main():
             try:
                 other = LightTransport(model, lights, self_shadowing=False, bvh_constructor=constructor)
                 if leaf is not None:
-                    other.bvh = wp.Mesh(points=other.points, indices=m.boundary_triangles, bvh_constructor=constructor,
-                                        bvh_leaf_size=leaf)
+                    other.bvh = wp.Mesh(
+                        points=other.points,
+                        indices=m.boundary_triangles,
+                        bvh_constructor=constructor,
+                        bvh_leaf_size=leaf,
+                    )
             except Exception as exc:  # noqa: BLE001 (a constructor this Warp build lacks)
-                rows.append({"BVH": constructor, "leaf": leaf, "march ms": "-", "bare cast ms": "-", "refit ms": "-",
-                             "depths differ (nodes)": f"{type(exc).__name__}: {exc}"[:60]})
+                rows.append(
+                    {
+                        "BVH": constructor,
+                        "leaf": leaf,
+                        "march ms": "-",
+                        "bare cast ms": "-",
+                        "refit ms": "-",
+                        "depths differ (nodes)": f"{type(exc).__name__}: {exc}"[:60],
+                    }
+                )
                 continue
             other.update(state, 0.0)
             out = other.march_outputs(1)
             wp.launch(optics.march_optical_depth, dim=n, inputs=other.march_inputs(1) + [0], outputs=out, device=device)
             differ = int((np.abs(other.optical_depth[1].numpy() - reference) > 1e-4).sum())
-            rows.append({
-                "BVH": constructor, "leaf": leaf or "default",
-                "march ms": f"{1e3 * timed(launch(optics.march_optical_depth, other.march_inputs(1) + [0], out), device, repeats=a.repeats):.3f}",
-                "bare cast ms": f"{1e3 * timed(launch(bare_cast, [other.points, other.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device, repeats=a.repeats):.3f}",
-                "refit ms": f"{1e3 * timed(other.bvh.refit, device, repeats=a.repeats):.3f}",
-                "depths differ (nodes)": differ,
-            })
-    print_table("BVH constructors and leaf sizes (march of 1 light; depths compared with the default tree at 1e-4)", rows)
+            rows.append(
+                {
+                    "BVH": constructor,
+                    "leaf": leaf or "default",
+                    "march ms": f"{1e3 * timed(launch(optics.march_optical_depth, other.march_inputs(1) + [0], out), device, repeats=a.repeats):.3f}",
+                    "bare cast ms": f"{1e3 * timed(launch(bare_cast, [other.points, other.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device, repeats=a.repeats):.3f}",
+                    "refit ms": f"{1e3 * timed(other.bvh.refit, device, repeats=a.repeats):.3f}",
+                    "depths differ (nodes)": differ,
+                }
+            )
+    print_table(
+        "BVH constructors and leaf sizes (march of 1 light; depths compared with the default tree at 1e-4)", rows
+    )
 
 
 if __name__ == "__main__":

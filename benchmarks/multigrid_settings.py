@@ -30,8 +30,13 @@ from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
 SETTINGS = [  # (sweeps, coarse_sweeps, max_coarse_nodes, stiffness precision, CUDA row lanes)
-    (3, 6, 120, "float64", False), (3, 6, 120, "float64", True), (3, 3, 120, "float64", True), (2, 4, 120, "float64", True),
-    (2, 2, 120, "float64", True), (3, 6, 300, "float64", True), (3, 6, 120, "float32", True),
+    (3, 6, 120, "float64", False),
+    (3, 6, 120, "float64", True),
+    (3, 3, 120, "float64", True),
+    (2, 4, 120, "float64", True),
+    (2, 2, 120, "float64", True),
+    (3, 6, 300, "float64", True),
+    (3, 6, 120, "float32", True),
 ]
 
 
@@ -50,8 +55,10 @@ def main():
     default_lanes = lcewarp_device.LANES_MAX_ROWS
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
         lcewarp_device.LANES_MAX_ROWS = default_lanes if lanes else 0
+
         def patched(self, solver, *args, **kwargs):
             init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
+
         multigrid.MultigridPreconditioner.__init__ = patched
         try:
             solver = EquilibriumSolver(model, SolverOptions(stiffness_precision=precision))
@@ -68,11 +75,18 @@ def main():
         finally:
             multigrid.MultigridPreconditioner.__init__ = init
             lcewarp_device.LANES_MAX_ROWS = default_lanes
-        rows.append({"sweeps": f"{sweeps}/{coarse_sweeps}", "max coarse nodes": max_coarse, "stiffness": precision,
-                     "row lanes": "yes" if lanes else "no",
-                     "levels": "/".join(map(str, levels)), "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
-                     "solve ms": f"{1e3 * statistics.median(times):.1f}",
-                     "tip ux um": f"{state.displacement(model)[top].mean(axis=0)[0]:.4f}"})
+        rows.append(
+            {
+                "sweeps": f"{sweeps}/{coarse_sweeps}",
+                "max coarse nodes": max_coarse,
+                "stiffness": precision,
+                "row lanes": "yes" if lanes else "no",
+                "levels": "/".join(map(str, levels)),
+                "newton/cg": f"{report.newton_iterations}/{report.cg_iterations}",
+                "solve ms": f"{1e3 * statistics.median(times):.1f}",
+                "tip ux um": f"{state.displacement(model)[top].mean(axis=0)[0]:.4f}",
+            }
+        )
     print_table("multigrid settings, the peers' post (n = 10, plain element), Newton from rest to 1e-6", rows)
 
 

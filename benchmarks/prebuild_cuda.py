@@ -87,8 +87,10 @@ def main():
             info = tarfile.TarInfo(f"./{path}")
             info.size = len(data)
             tar.addfile(info, io.BytesIO(data))
-    print(f"sm{a.arch}: {built} modules compiled in {time.perf_counter() - t0:.1f} s; {a.out} holds "
-          f"{sum(1 for k in entries if k.endswith(suffix))} cubins ({a.out.stat().st_size / 2**20:.1f} MiB)")
+    print(
+        f"sm{a.arch}: {built} modules compiled in {time.perf_counter() - t0:.1f} s; {a.out} holds "
+        f"{sum(1 for k in entries if k.endswith(suffix))} cubins ({a.out.stat().st_size / 2**20:.1f} MiB)"
+    )
     for line in failed:
         print("not imported:", line)
     for line in skipped:

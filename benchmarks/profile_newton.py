@@ -32,8 +32,17 @@ from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
 from lcewarp.model import Model  # noqa: E402
 from lcewarp.state import State  # noqa: E402
 
-PHASES = ("load_norm", "energy_gradient", "assemble_hessian", "solve_linear", "dot", "_precondition", "_trial",
-          "_line_search", "min_jacobian")
+PHASES = (
+    "load_norm",
+    "energy_gradient",
+    "assemble_hessian",
+    "solve_linear",
+    "dot",
+    "_precondition",
+    "_trial",
+    "_line_search",
+    "min_jacobian",
+)
 
 
 def instrument(solver, device):
@@ -55,6 +64,7 @@ def instrument(solver, device):
                 totals[name][1] += spent - nested
                 if stack:
                     stack[-1][2] += spent
+
         return timed
 
     for name in PHASES:
@@ -87,6 +97,7 @@ def warm_case(device):
         s = State(model, trans_fraction=shifted)
         wp.copy(s.positions, state.positions)
         return s
+
     return solver, fresh
 
 
@@ -95,8 +106,11 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--no-lanes", action="store_true",
-                   help="CUDA: a thread per row everywhere (lcewarp.device.LANES_MAX_ROWS = 0), for an A/B of the row lanes")
+    p.add_argument(
+        "--no-lanes",
+        action="store_true",
+        help="CUDA: a thread per row everywhere (lcewarp.device.LANES_MAX_ROWS = 0), for an A/B of the row lanes",
+    )
     a = p.parse_args()
     if a.no_lanes:
         import lcewarp.device
@@ -125,15 +139,29 @@ def main():
         solver.solve(s)
         wp.synchronize_device(device)
         walls.append(time.perf_counter() - t0)
-        per_run.append({k: (v[0] - before.get(k, [0, 0.0])[0], v[1] - before.get(k, [0, 0.0])[1]) for k, v in totals.items()})
+        per_run.append(
+            {k: (v[0] - before.get(k, [0, 0.0])[0], v[1] - before.get(k, [0, 0.0])[1]) for k, v in totals.items()}
+        )
     k = int(np.argsort(walls)[len(walls) // 2])
     run = per_run[k]
-    rows = [{"phase": name, "calls": c, "ms": f"{1e3 * s:.2f}", "% of profiled": f"{100 * s / walls[k]:.0f}"}
-            for name, (c, s) in sorted(run.items(), key=lambda kv: -kv[1][1])]
+    rows = [
+        {"phase": name, "calls": c, "ms": f"{1e3 * s:.2f}", "% of profiled": f"{100 * s / walls[k]:.0f}"}
+        for name, (c, s) in sorted(run.items(), key=lambda kv: -kv[1][1])
+    ]
     outside = walls[k] - sum(s for _, s in run.values())
-    rows.append({"phase": "outside the phases", "calls": "", "ms": f"{1e3 * outside:.2f}", "% of profiled": f"{100 * outside / walls[k]:.0f}"})
-    print_table(f"{a.case}: {report.newton_iterations} Newton / {report.cg_iterations} PCG; unprofiled solve "
-                f"{1e3 * statistics.median(plain):.1f} ms, profiled {1e3 * walls[k]:.1f} ms ({model_line(solver)})", rows)
+    rows.append(
+        {
+            "phase": "outside the phases",
+            "calls": "",
+            "ms": f"{1e3 * outside:.2f}",
+            "% of profiled": f"{100 * outside / walls[k]:.0f}",
+        }
+    )
+    print_table(
+        f"{a.case}: {report.newton_iterations} Newton / {report.cg_iterations} PCG; unprofiled solve "
+        f"{1e3 * statistics.median(plain):.1f} ms, profiled {1e3 * walls[k]:.1f} ms ({model_line(solver)})",
+        rows,
+    )
     if wp.get_device(device).is_cuda:
         kernel_table(solver, make_state(), device, a.repeats)
 
@@ -143,9 +171,11 @@ def kernel_table(solver, state, device, repeats: int) -> None:
     of one preconditioner application, launched one by one (median over repeats)."""
     r = wp.clone(solver.gradient)
     z = wp.zeros_like(r)
-    parts = {"assemble_hessian": lambda: solver.assemble_hessian(state.positions, state.trans_fraction),
-             "preconditioner (one V-cycle)": lambda: solver._precondition(r, z),
-             "hessian_product": lambda: solver.hessian_product(r, z)}
+    parts = {
+        "assemble_hessian": lambda: solver.assemble_hessian(state.positions, state.trans_fraction),
+        "preconditioner (one V-cycle)": lambda: solver._precondition(r, z),
+        "hessian_product": lambda: solver.hessian_product(r, z),
+    }
     for part, fn in parts.items():
         fn()
         per_kernel, walls = defaultdict(list), []
@@ -159,8 +189,10 @@ def kernel_table(solver, state, device, repeats: int) -> None:
                 totals[res.name][1] += res.elapsed
             for name, v in totals.items():
                 per_kernel[name].append(v)
-        rows = [{"kernel": name[:60], "launches": v[0][0], "ms": f"{statistics.median(x[1] for x in v):.4f}"}
-                for name, v in sorted(per_kernel.items(), key=lambda kv: -statistics.median(x[1] for x in kv[1]))]
+        rows = [
+            {"kernel": name[:60], "launches": v[0][0], "ms": f"{statistics.median(x[1] for x in v):.4f}"}
+            for name, v in sorted(per_kernel.items(), key=lambda kv: -statistics.median(x[1] for x in kv[1]))
+        ]
         busy = sum(float(r["ms"]) for r in rows)
         print_table(f"{part}: wall {statistics.median(walls):.3f} ms, GPU activity {busy:.3f} ms", rows)
 

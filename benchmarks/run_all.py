@@ -38,7 +38,12 @@ def main():
         jobs = [j for j in jobs if j[0] in keep]
     lines = [f"# lcewarp benchmarks, {time.strftime('%Y-%m-%d %H:%M')} UTC, python {platform.python_version()}"]
     try:
-        gpu = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version", "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip()
+        gpu = subprocess.run(
+            ["nvidia-smi", "--query-gpu=name,driver_version", "--format=csv,noheader"],
+            capture_output=True,
+            text=True,
+            timeout=20,
+        ).stdout.strip()
         lines.append(f"# GPU: {gpu}")
     except (OSError, subprocess.TimeoutExpired):
         lines.append("# GPU: none")

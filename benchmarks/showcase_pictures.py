@@ -38,7 +38,9 @@ def main():
     plot_snapshot(h5, 120.0, out / f"{h5.stem}_snapshot_120s.png")
     region, towards_light = lit_corner(h5)
     # Seen from the light's side, 20 deg round from it, so the lit faces and the shadowed posts behind show.
-    plot_snapshot(h5, 120.0, out / f"{h5.stem}_corner_120s.png", elevation=18.0, azimuth=towards_light + 20.0, region=region)
+    plot_snapshot(
+        h5, 120.0, out / f"{h5.stem}_corner_120s.png", elevation=18.0, azimuth=towards_light + 20.0, region=region
+    )
     plot_pattern(h5, [0.0, 40.0, 120.0, 240.0], out / f"{h5.stem}_pattern.png")
     usds = list(run_dir.glob("*.usd*"))
     if usds:
@@ -48,8 +50,17 @@ def main():
             sys.exit("usd-core not installed here: no USD statistics")
         for usd in usds:
             st = Usd.Stage.Open(str(usd))
-            print(usd.name, usd.stat().st_size // 2**20, "MiB, time codes", st.GetStartTimeCode(), "-", st.GetEndTimeCode(),
-                  ",", sum(1 for _ in st.Traverse()), "prims")
+            print(
+                usd.name,
+                usd.stat().st_size // 2**20,
+                "MiB, time codes",
+                st.GetStartTimeCode(),
+                "-",
+                st.GetEndTimeCode(),
+                ",",
+                sum(1 for _ in st.Traverse()),
+                "prims",
+            )
 
 
 if __name__ == "__main__":

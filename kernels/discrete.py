@@ -113,7 +113,9 @@ def disk_height(posts: Posts, optics: Optics, k: int, i: int) -> wp.float32:
 
 
 @wp.func
-def shadow_interval(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), j: int, light: int, z: wp.float32, pk: wp.vec2) -> wp.vec3:
+def shadow_interval(
+    posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), j: int, light: int, z: wp.float32, pk: wp.vec2
+) -> wp.vec3:
     """(eta_lo, eta_hi, 1) of post j's shadow across the disk centred at pk (height z), in the
     light's lateral coordinate relative to pk; (0, 0, 0) where j casts none there."""
     d = optics.light_dir[light]
@@ -138,8 +140,17 @@ def shadow_interval(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), 
 
 
 @wp.func
-def next_breakpoint(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k: int, lamp: int, z: wp.float32,
-                    pk: wp.vec2, s: wp.float32, cur: wp.float32) -> wp.float32:
+def next_breakpoint(
+    posts: Posts,
+    optics: Optics,
+    tip: wp.array(dtype=wp.vec2),
+    k: int,
+    lamp: int,
+    z: wp.float32,
+    pk: wp.vec2,
+    s: wp.float32,
+    cur: wp.float32,
+) -> wp.float32:
     """Smallest shadow edge t = s eta above cur, capped at 0 (the axis)."""
     best = wp.float32(0.0)
     for m in range(optics.lamp_start[lamp], optics.lamp_start[lamp + 1]):
@@ -157,8 +168,16 @@ def next_breakpoint(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), 
 
 
 @wp.func
-def irradiance_at(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k: int, lamp: int, z: wp.float32,
-                  pk: wp.vec2, eta: wp.float32) -> wp.float32:
+def irradiance_at(
+    posts: Posts,
+    optics: Optics,
+    tip: wp.array(dtype=wp.vec2),
+    k: int,
+    lamp: int,
+    z: wp.float32,
+    pk: wp.vec2,
+    eta: wp.float32,
+) -> wp.float32:
     """Irradiance (mW/cm^2) of the lamp's lights reaching lateral offset eta of the disk."""
     total = wp.float32(0.0)
     for m in range(optics.lamp_start[lamp], optics.lamp_start[lamp + 1]):
@@ -174,8 +193,16 @@ def irradiance_at(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k:
 
 
 @wp.func
-def gather_shadows(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k: int, lamp: int, z: wp.float32,
-                   pk: wp.vec2, eta1: wp.float32):
+def gather_shadows(
+    posts: Posts,
+    optics: Optics,
+    tip: wp.array(dtype=wp.vec2),
+    k: int,
+    lamp: int,
+    z: wp.float32,
+    pk: wp.vec2,
+    eta1: wp.float32,
+):
     """The shadow intervals of the lamp's lights that reach into the activated width (-eta1, eta1)
     of the disk: (lo, hi, light, count); count = MAX_SHADOWS + 1 flags more than fit."""
     lo = shadow_bounds()
@@ -212,8 +239,9 @@ def stored_breakpoint(lo: shadow_bounds, hi: shadow_bounds, n: int, s: wp.float3
 
 
 @wp.func
-def stored_irradiance(optics: Optics, lamp: int, lo: shadow_bounds, hi: shadow_bounds, who: shadow_lights, n: int,
-                      eta: wp.float32) -> wp.float32:
+def stored_irradiance(
+    optics: Optics, lamp: int, lo: shadow_bounds, hi: shadow_bounds, who: shadow_lights, n: int, eta: wp.float32
+) -> wp.float32:
     """irradiance_at over stored intervals."""
     total = wp.float32(0.0)
     for m in range(optics.lamp_start[lamp], optics.lamp_start[lamp + 1]):
@@ -228,8 +256,21 @@ def stored_irradiance(optics: Optics, lamp: int, lo: shadow_bounds, hi: shadow_b
 
 
 @wp.func
-def sweep_step(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k: int, lamp: int, z: wp.float32, pk: wp.vec2,
-               lo: shadow_bounds, hi: shadow_bounds, who: shadow_lights, n: int, s: wp.float32, cur: wp.float32) -> wp.vec2:
+def sweep_step(
+    posts: Posts,
+    optics: Optics,
+    tip: wp.array(dtype=wp.vec2),
+    k: int,
+    lamp: int,
+    z: wp.float32,
+    pk: wp.vec2,
+    lo: shadow_bounds,
+    hi: shadow_bounds,
+    who: shadow_lights,
+    n: int,
+    s: wp.float32,
+    cur: wp.float32,
+) -> wp.vec2:
     """(end of the piece starting at t = cur, its irradiance): from the stored shadows, or on the fly
     when they did not fit."""
     nxt = wp.float32(0.0)
@@ -244,8 +285,15 @@ def sweep_step(posts: Posts, optics: Optics, tip: wp.array(dtype=wp.vec2), k: in
 
 
 @wp.func
-def piece_moments(quad: Quadrature, t0: wp.float32, t1: wp.float32, s: wp.float32, radius: wp.float32,
-                  inner: wp.float32, depth: wp.float32) -> wp.vec2:
+def piece_moments(
+    quad: Quadrature,
+    t0: wp.float32,
+    t1: wp.float32,
+    s: wp.float32,
+    radius: wp.float32,
+    inner: wp.float32,
+    depth: wp.float32,
+) -> wp.vec2:
     """Gauss integral over t in [t0, t1] (eta = s t) of the chord's (first moment along xi,
     eta x length): the piece's contribution to int (xi, eta) dS, um^3."""
     half = 0.5 * (t1 - t0)
@@ -270,8 +318,9 @@ def to_plane(f: wp.vec2, l: wp.vec2) -> wp.vec2:
 
 
 @wp.kernel(enable_backward=False)
-def disk_forces_photostationary(posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2),
-                                out: wp.array3d(dtype=wp.vec2)):
+def disk_forces_photostationary(
+    posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2), out: wp.array3d(dtype=wp.vec2)
+):
     """Weighted force (uN) of disk i of post k from lamp m, with the lit material at its
     photostationary cis fraction n_c = Gamma E / (Gamma E + 1/tau) for the irradiance E reaching it."""
     k, i, lamp = wp.tid()
@@ -302,8 +351,9 @@ def disk_forces_photostationary(posts: Posts, optics: Optics, quad: Quadrature, 
 
 
 @wp.kernel(enable_backward=False)
-def cell_irradiance(posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2),
-                    out: wp.array4d(dtype=wp.float32)):
+def cell_irradiance(
+    posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2), out: wp.array4d(dtype=wp.float32)
+):
     """Mean irradiance (mW/cm^2) over each Gauss cell of disk i of post k from lamp m."""
     k, i, lamp = wp.tid()
     z = disk_height(posts, optics, k, i)
@@ -334,8 +384,14 @@ def cell_irradiance(posts: Posts, optics: Optics, quad: Quadrature, tip: wp.arra
 
 
 @wp.kernel(enable_backward=False)
-def advance_cis(cis: wp.array4d(dtype=wp.float32), irradiance: wp.array4d(dtype=wp.float32), excitation: wp.float32,
-                relaxation: wp.float32, dt: wp.float32, out: wp.array4d(dtype=wp.float32)):
+def advance_cis(
+    cis: wp.array4d(dtype=wp.float32),
+    irradiance: wp.array4d(dtype=wp.float32),
+    excitation: wp.float32,
+    relaxation: wp.float32,
+    dt: wp.float32,
+    out: wp.array4d(dtype=wp.float32),
+):
     """Exact cis fraction after dt (s) of dn/dt = Gamma E (1 - n) - n / tau, E held over the step."""
     k, i, lamp, g = wp.tid()
     rate = excitation * irradiance[k, i, lamp, g] + relaxation
@@ -347,8 +403,9 @@ def advance_cis(cis: wp.array4d(dtype=wp.float32), irradiance: wp.array4d(dtype=
 
 
 @wp.kernel(enable_backward=False)
-def disk_forces_cis(posts: Posts, optics: Optics, quad: Quadrature, cis: wp.array4d(dtype=wp.float32),
-                    out: wp.array3d(dtype=wp.vec2)):
+def disk_forces_cis(
+    posts: Posts, optics: Optics, quad: Quadrature, cis: wp.array4d(dtype=wp.float32), out: wp.array3d(dtype=wp.vec2)
+):
     """Weighted force (uN) of disk i of post k from lamp m, from the cis fractions of its cells
     (the G-point Gauss rule over the activated width, each half summed outside-in)."""
     k, i, lamp = wp.tid()
@@ -374,8 +431,15 @@ def disk_forces_cis(posts: Posts, optics: Optics, quad: Quadrature, cis: wp.arra
 
 
 @wp.kernel(enable_backward=False)
-def tip_rates(posts: Posts, disk_force: wp.array3d(dtype=wp.vec2), tip: wp.array(dtype=wp.vec2),
-              response_rate: wp.float32, stage: int, rates: wp.array2d(dtype=wp.vec2), force: wp.array(dtype=wp.vec2)):
+def tip_rates(
+    posts: Posts,
+    disk_force: wp.array3d(dtype=wp.vec2),
+    tip: wp.array(dtype=wp.vec2),
+    response_rate: wp.float32,
+    stage: int,
+    rates: wp.array2d(dtype=wp.vec2),
+    force: wp.array(dtype=wp.vec2),
+):
     """Total tip force F_k (uN, disks summed in order) and du/dt = (F/k - u) / t_r (um/s) at `tip`."""
     k = wp.tid()
     f = wp.vec2(0.0, 0.0)
@@ -384,12 +448,21 @@ def tip_rates(posts: Posts, disk_force: wp.array3d(dtype=wp.vec2), tip: wp.array
             f += disk_force[k, i, lamp]
     force[k] = f
     u = tip[k]
-    rates[stage, k] = wp.vec2((f[0] / posts.k_x[k] - u[0]) * response_rate, (f[1] / posts.k_y[k] - u[1]) * response_rate)
+    rates[stage, k] = wp.vec2(
+        (f[0] / posts.k_x[k] - u[0]) * response_rate, (f[1] / posts.k_y[k] - u[1]) * response_rate
+    )
 
 
 @wp.kernel(enable_backward=False)
-def rk_combine(tip: wp.array(dtype=wp.vec2), rates: wp.array2d(dtype=wp.vec2), coefficients: wp.array2d(dtype=wp.float32),
-               row: int, count: int, dt: wp.float32, out: wp.array(dtype=wp.vec2)):
+def rk_combine(
+    tip: wp.array(dtype=wp.vec2),
+    rates: wp.array2d(dtype=wp.vec2),
+    coefficients: wp.array2d(dtype=wp.float32),
+    row: int,
+    count: int,
+    dt: wp.float32,
+    out: wp.array(dtype=wp.vec2),
+):
     """out = tip + dt sum_{j < count} coefficients[row, j] rates[j] (a Runge-Kutta stage or update)."""
     k = wp.tid()
     acc = wp.vec2(0.0, 0.0)
@@ -399,9 +472,18 @@ def rk_combine(tip: wp.array(dtype=wp.vec2), rates: wp.array2d(dtype=wp.vec2), c
 
 
 @wp.kernel(enable_backward=False)
-def rk_error(tip: wp.array(dtype=wp.vec2), tip_new: wp.array(dtype=wp.vec2), rates: wp.array2d(dtype=wp.vec2),
-             coefficients: wp.array2d(dtype=wp.float32), row: int, count: int, dt: wp.float32, rtol: wp.float32,
-             atol: wp.float32, err: wp.array(dtype=wp.float32)):
+def rk_error(
+    tip: wp.array(dtype=wp.vec2),
+    tip_new: wp.array(dtype=wp.vec2),
+    rates: wp.array2d(dtype=wp.vec2),
+    coefficients: wp.array2d(dtype=wp.float32),
+    row: int,
+    count: int,
+    dt: wp.float32,
+    rtol: wp.float32,
+    atol: wp.float32,
+    err: wp.array(dtype=wp.float32),
+):
     """Largest scaled local error |dt sum e_j rates_j| / (atol + rtol |u|) of the embedded pair."""
     k = wp.tid()
     acc = wp.vec2(0.0, 0.0)

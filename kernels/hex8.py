@@ -229,7 +229,9 @@ def gauss_point_terms(
     t.shape_map = Jt
     t.F = F
     t.cof = cofactor(F)
-    t.weights = vec8d(detJ0 * d[2], detJ0 * d[3], detJ0 * psi_JJ, detJ0 * TWO * d[0], detJ0 * a_nem, detJ0 * psi_J, detJ0, J)
+    t.weights = vec8d(
+        detJ0 * d[2], detJ0 * d[3], detJ0 * psi_JJ, detJ0 * TWO * d[0], detJ0 * a_nem, detJ0 * psi_J, detJ0, J
+    )
     terms[e, g] = t
 
 
@@ -287,8 +289,9 @@ def gauss_point_block_images(
 
 
 @wp.func
-def add_block_pair(values: wp.array(dtype=Any), element_blocks: wp.array2d(dtype=wp.int32), e: int, a: int, b: int,
-                   blk: wp.mat33d):
+def add_block_pair(
+    values: wp.array(dtype=Any), element_blocks: wp.array2d(dtype=wp.int32), e: int, a: int, b: int, blk: wp.mat33d
+):
     """Add block (a, b), a <= b, of element e to the block values and, for a < b, its transpose at
     (b, a): rounded once to the storage type (mat33d or mat33f), so the stored matrix is symmetric."""
     stored = type(values[0])(blk)

@@ -17,7 +17,9 @@ from .common import ONE, ZERO
 
 
 @wp.func
-def trans_after(n_t: wp.float64, excitation_rate: wp.float64, relaxation_rate: wp.float64, dt: wp.float64) -> wp.float64:
+def trans_after(
+    n_t: wp.float64, excitation_rate: wp.float64, relaxation_rate: wp.float64, dt: wp.float64
+) -> wp.float64:
     """Exact n_t after dt for constant excitation rate Gamma I (1/s) and relaxation rate 1/tau (1/s)."""
     k = excitation_rate + relaxation_rate
     if k <= ZERO:

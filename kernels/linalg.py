@@ -287,7 +287,9 @@ def axpy_to(x: wp.array(dtype=wp.vec3d), alpha: wp.float64, d: wp.array(dtype=wp
 
 
 @wp.kernel(enable_backward=False)
-def extrapolate_to(older: wp.array(dtype=wp.vec3d), newer: wp.array(dtype=wp.vec3d), ratio: wp.float64, out: wp.array(dtype=wp.vec3d)):
+def extrapolate_to(
+    older: wp.array(dtype=wp.vec3d), newer: wp.array(dtype=wp.vec3d), ratio: wp.float64, out: wp.array(dtype=wp.vec3d)
+):
     """out = newer + ratio (newer - older)."""
     i = wp.tid()
     out[i] = newer[i] + ratio * (newer[i] - older[i])
@@ -320,8 +322,12 @@ def dot_tiled(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.vec3d), out: wp.
 
 
 @wp.kernel(enable_backward=False)
-def residual_dots_tiled(r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.float64),
-                        rr: wp.array(dtype=wp.float64)):
+def residual_dots_tiled(
+    r: wp.array(dtype=wp.vec3d),
+    z: wp.array(dtype=wp.vec3d),
+    rz: wp.array(dtype=wp.float64),
+    rr: wp.array(dtype=wp.float64),
+):
     """rz[0] += r.z and rr[0] += r.r in one pass (CUDA, as dot_tiled)."""
     i = wp.tid()
     vz = ZERO
@@ -334,8 +340,12 @@ def residual_dots_tiled(r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d)
 
 
 @wp.kernel(enable_backward=False)
-def residual_dots_serial(r: wp.array(dtype=wp.vec3d), z: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.float64),
-                         rr: wp.array(dtype=wp.float64)):
+def residual_dots_serial(
+    r: wp.array(dtype=wp.vec3d),
+    z: wp.array(dtype=wp.vec3d),
+    rz: wp.array(dtype=wp.float64),
+    rr: wp.array(dtype=wp.float64),
+):
     """rz[0] += r.z and rr[0] += r.r in one pass (CPU, as dot_serial)."""
     i = wp.tid()
     wp.atomic_add(rz, 0, wp.dot(r[i], z[i]))
@@ -621,9 +631,15 @@ def galerkin_fine_node(
                     else:
                         hi = mid
                 block = wp.mat33d(
-                    left[0] * A[0, 0] * right[0], left[0] * A[0, 1] * right[1], left[0] * A[0, 2] * right[2],
-                    left[1] * A[1, 0] * right[0], left[1] * A[1, 1] * right[1], left[1] * A[1, 2] * right[2],
-                    left[2] * A[2, 0] * right[0], left[2] * A[2, 1] * right[1], left[2] * A[2, 2] * right[2],
+                    left[0] * A[0, 0] * right[0],
+                    left[0] * A[0, 1] * right[1],
+                    left[0] * A[0, 2] * right[2],
+                    left[1] * A[1, 0] * right[0],
+                    left[1] * A[1, 1] * right[1],
+                    left[1] * A[1, 2] * right[2],
+                    left[2] * A[2, 0] * right[0],
+                    left[2] * A[2, 1] * right[1],
+                    left[2] * A[2, 2] * right[2],
                 )
                 k = lo * nc + I
                 if coarse_columns[k] == J:
@@ -664,8 +680,22 @@ def galerkin_rows(
     """
     I = first + wp.tid()
     for c in range(restrict_offsets[I], restrict_offsets[I + 1]):
-        galerkin_fine_node(c, I, restrict_fine, restrict_weights, row_length, columns, values, fixed, parents, weights,
-                           coarse_fixed, coarse_row_length, coarse_columns, coarse_values)
+        galerkin_fine_node(
+            c,
+            I,
+            restrict_fine,
+            restrict_weights,
+            row_length,
+            columns,
+            values,
+            fixed,
+            parents,
+            weights,
+            coarse_fixed,
+            coarse_row_length,
+            coarse_columns,
+            coarse_values,
+        )
 
 
 overload_block_types(galerkin_rows, "values", "coarse_values")
@@ -693,16 +723,36 @@ def galerkin_rows_lanes(
     t, lane = wp.tid()
     I = first + t
     for c in range(restrict_offsets[I] + lane, restrict_offsets[I + 1], ROW_LANES):
-        galerkin_fine_node(c, I, restrict_fine, restrict_weights, row_length, columns, values, fixed, parents, weights,
-                           coarse_fixed, coarse_row_length, coarse_columns, coarse_values)
+        galerkin_fine_node(
+            c,
+            I,
+            restrict_fine,
+            restrict_weights,
+            row_length,
+            columns,
+            values,
+            fixed,
+            parents,
+            weights,
+            coarse_fixed,
+            coarse_row_length,
+            coarse_columns,
+            coarse_values,
+        )
 
 
 overload_block_types(galerkin_rows_lanes, "values", "coarse_values")
 
 
 @wp.func
-def mirror_block(row_length: wp.array(dtype=wp.int32), columns: wp.array(dtype=wp.int32),
-                 transpose_index: wp.array(dtype=wp.int32), I: int, slot: int, values: wp.array(dtype=Any)):
+def mirror_block(
+    row_length: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    transpose_index: wp.array(dtype=wp.int32),
+    I: int,
+    slot: int,
+    values: wp.array(dtype=Any),
+):
     """Slot `slot` of row I for mirror_lower_blocks."""
     k = slot * row_length.shape[0] + I
     J = columns[k]

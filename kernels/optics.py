@@ -23,7 +23,11 @@ import warp as wp
 from .common import ZERO
 
 # Local node lists of the six hex faces (outward), as in lcewarp/geometry/voxel.py.
-FACE_NODES = wp.constant(wp.types.matrix(shape=(6, 4), dtype=wp.int32)(0, 4, 7, 3, 1, 2, 6, 5, 0, 1, 5, 4, 3, 7, 6, 2, 0, 3, 2, 1, 4, 5, 6, 7))
+FACE_NODES = wp.constant(
+    wp.types.matrix(shape=(6, 4), dtype=wp.int32)(
+        0, 4, 7, 3, 1, 2, 6, 5, 0, 1, 5, 4, 3, 7, 6, 2, 0, 3, 2, 1, 4, 5, 6, 7
+    )
+)
 MAX_MARCH_STEPS = wp.constant(4096)
 # A ray that advances less than the BVH offset this many steps in a row is stuck on a degenerate
 # crossing (a grazing ray on a warped face or edge, where float32 round-off decides each side):
@@ -152,7 +156,9 @@ def element_exit(
             continue
         q0 = FACE_NODES[f, 0]
         q2 = FACE_NODES[f, 2]
-        t = wp.max(exit_triangle_t(corners, q0, FACE_NODES[f, 1], q2), exit_triangle_t(corners, q0, q2, FACE_NODES[f, 3]))
+        t = wp.max(
+            exit_triangle_t(corners, q0, FACE_NODES[f, 1], q2), exit_triangle_t(corners, q0, q2, FACE_NODES[f, 3])
+        )
         if t > best_t:
             best_t = t
             best_face = float(f)
@@ -162,7 +168,9 @@ def element_exit(
 
 
 @wp.func
-def enters_element(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, corner: int, direction: wp.vec3) -> int:
+def enters_element(
+    points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), e: int, corner: int, direction: wp.vec3
+) -> int:
     """1 if a ray leaving local corner `corner` of hex e along `direction` goes into the hex.
 
     The direction is mapped to the element's reference coordinates with the corner Jacobian;
@@ -377,8 +385,9 @@ def surface_stage_marches(
     e = first_element(points, hexes, node_element_offsets, node_elements, node_element_corner, i, toward_light)
     m = wp.where(e < 0, 1, 0)
     if m == 0 and self_shadowing == 0:
-        m = on_lit_boundary_face(points, hexes, face_neighbors, node_element_offsets, node_elements, node_element_corner, i,
-                                 toward_light)
+        m = on_lit_boundary_face(
+            points, hexes, face_neighbors, node_element_offsets, node_elements, node_element_corner, i, toward_light
+        )
     marched[k] = m
 
 
@@ -420,7 +429,9 @@ def surface_transmission(
     voxel staircase has no outside light (its ray runs into the next step, which then counts), and
     rays leaving next to it go on exactly: leaving such corners out instead, and interpolating the
     others, gave the flanks of posts behind a post up to 9 % too much light under diagonal light."""
-    c = wp.vec4i(hexes[e, FACE_NODES[f, 0]], hexes[e, FACE_NODES[f, 1]], hexes[e, FACE_NODES[f, 2]], hexes[e, FACE_NODES[f, 3]])
+    c = wp.vec4i(
+        hexes[e, FACE_NODES[f, 0]], hexes[e, FACE_NODES[f, 1]], hexes[e, FACE_NODES[f, 2]], hexes[e, FACE_NODES[f, 3]]
+    )
     for k in range(4):
         if outside_ready[c[k]] == NOT_MARCHED:
             return wp.float64(-1.0)
@@ -512,8 +523,20 @@ def _march_kernel(stage: int, name: str):
                 # A ray into material at the corner of a face rays leave through (a concave corner
                 # of a staircase): without self-shadowing its own faces are passed through, so the
                 # light arriving there from outside is the ray's from the node as if in air.
-                if self_shadowing == 0 and on_lit_boundary_face(points, hexes, face_neighbors, node_element_offsets,
-                                                                node_elements, node_element_corner, i, toward_light) == 1:
+                if (
+                    self_shadowing == 0
+                    and on_lit_boundary_face(
+                        points,
+                        hexes,
+                        face_neighbors,
+                        node_element_offsets,
+                        node_elements,
+                        node_element_corner,
+                        i,
+                        toward_light,
+                    )
+                    == 1
+                ):
                     element = -1
                     mark = OUTSIDE_MARCHED
                 else:
@@ -753,7 +776,9 @@ def upstream_sweep(
 
 
 @wp.kernel(enable_backward=False)
-def transmission_to_depth(transmission: wp.array(dtype=wp.float64), max_optical_depth: wp.float64, optical_depth: wp.array(dtype=wp.float64)):
+def transmission_to_depth(
+    transmission: wp.array(dtype=wp.float64), max_optical_depth: wp.float64, optical_depth: wp.array(dtype=wp.float64)
+):
     """tau = -ln T, capped at max_optical_depth (the march's cutoff)."""
     i = wp.tid()
     t = transmission[i]

@@ -32,19 +32,26 @@ def _run(args) -> int:
         shadows = any(result.effects.get(k, {}).get("ran") for k in ("inter_shadowing", "self_shadowing"))
         if transport == "surface_march" and not shadows:
             transport += " = the march (no shadowing to follow)"
-        print(f"  methods: light transport {transport}, cutoff {sim.light_cutoff:g} I0, coupling {sim.coupling}, "
-              f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}")
+        print(
+            f"  methods: light transport {transport}, cutoff {sim.light_cutoff:g} I0, coupling {sim.coupling}, "
+            f"{sim.preconditioner} preconditioner, {sim.stiffness_precision} stiffness, rtol {sim.rtol:g}"
+        )
     log = result.log
     if log is not None and log.mechanics_solves:
-        print(f"  mechanics: {log.mechanics_solves} equilibrium solves, {log.newton_iterations} Newton / "
-              f"{log.cg_iterations} PCG iterations, {log.extrapolated_starts} started from the extrapolated shape")
+        print(
+            f"  mechanics: {log.mechanics_solves} equilibrium solves, {log.newton_iterations} Newton / "
+            f"{log.cg_iterations} PCG iterations, {log.extrapolated_starts} started from the extrapolated shape"
+        )
     if log is not None and log.subdivisions:
         print(f"  {len(log.subdivisions)} step(s) were subdivided after a failed equilibrium solve")
     if log is not None and log.step_warnings:
         t, dt, e = max(log.step_warnings, key=lambda w: w[2])
-        print(f"  warning: dt = {dt:g} s may be too large: the light changed so fast that a step's n_t error is "
-              f"estimated at {e:.3f} (t = {t:g} s, {len(log.step_warnings)} step(s) above {0.02}); try a smaller "
-              "simulation.dt or coupling = \"predictor-corrector\"", file=sys.stderr)
+        print(
+            f"  warning: dt = {dt:g} s may be too large: the light changed so fast that a step's n_t error is "
+            f"estimated at {e:.3f} (t = {t:g} s, {len(log.step_warnings)} step(s) above {0.02}); try a smaller "
+            'simulation.dt or coupling = "predictor-corrector"',
+            file=sys.stderr,
+        )
     for kind, path in result.files.items():
         for p in path if isinstance(path, list) else [path]:
             print(f"  {kind}: {p}")
@@ -56,8 +63,10 @@ def _check(args) -> int:
 
     for path in args.scenes:
         scene = load_scene(path, args.set)
-        print(f"{path}: ok ({len(scene.structure_names())} structure(s), {len(scene.lights)} light(s), "
-              f"{scene.simulation.duration:g} s at dt = {scene.simulation.dt:g} s)")
+        print(
+            f"{path}: ok ({len(scene.structure_names())} structure(s), {len(scene.lights)} light(s), "
+            f"{scene.simulation.duration:g} s at dt = {scene.simulation.dt:g} s)"
+        )
     return 0
 
 
@@ -104,7 +113,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("scene", type=_existing_file, help="scene TOML file")
     r.add_argument("--device", default=None, help="auto | cpu | cuda | cuda:N (default: the scene's)")
     r.add_argument("--out", default=None, help="output folder (default: the scene's output.dir)")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene value, e.g. simulation.dt=0.5")
+    r.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene value, e.g. simulation.dt=0.5"
+    )
     r.add_argument("--resume", action="store_true", help="continue an interrupted run from its last frame")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_run)

@@ -38,7 +38,9 @@ def resolve_device(name: str = "auto") -> str:
         count = wp.get_cuda_device_count()
         index = 0 if name == "cuda" else name.split(":", 1)[1]
         if not str(index).isdigit() or int(index) >= count:
-            raise ValueError(f"device {name!r} is not available ({count} CUDA device(s) found); use auto, cpu or cuda:0..")
+            raise ValueError(
+                f"device {name!r} is not available ({count} CUDA device(s) found); use auto, cpu or cuda:0.."
+            )
         return f"cuda:{int(index)}"
     raise ValueError(f"device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {name!r}")
 
@@ -113,7 +115,7 @@ class HostGraph:
         self.groups: list[list] = []  # launches in order; a group of several runs them from threads
 
     @staticmethod
-    def capture(fn) -> "HostGraph":
+    def capture(fn) -> HostGraph:
         """Run fn() once, recording its launches; returns the graph."""
         if _recording() is not None:
             raise RuntimeError("HostGraph.capture does not nest")
@@ -137,7 +139,7 @@ def _run_recorded(cmd) -> None:
     cmd.launch()
 
 
-def _recording() -> "HostGraph | None":
+def _recording() -> HostGraph | None:
     return getattr(_RECORDING, "graph", None)
 
 
@@ -159,10 +161,13 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
     same order whatever the number of threads."""
     signature = (kernel, tuple(getattr(a, "dtype", type(a)) for a in inputs + outputs))
     for group in groups:
-        run_cpu_chunks(signature,
-                       lambda c, group=group: wp.launch(kernel, dim=c[1], inputs=[group[c[0]:c[0] + c[1]]] + inputs, outputs=outputs,
-                                                        device=device),
-                       cpu_chunks(len(group), min_chunk))
+        run_cpu_chunks(
+            signature,
+            lambda c, group=group: wp.launch(
+                kernel, dim=c[1], inputs=[group[c[0] : c[0] + c[1]]] + inputs, outputs=outputs, device=device
+            ),
+            cpu_chunks(len(group), min_chunk),
+        )
 
 
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
@@ -180,7 +185,9 @@ MIN_ROWS_PER_THREAD = 16384
 LANES_MAX_ROWS = 32768
 
 
-def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None, lanes=None) -> None:
+def launch_rows(
+    kernel, rows: int, inputs: list, outputs: list, device, min_rows: int | None = None, lanes=None
+) -> None:
     """Launch a kernel of independent rows whose last input is its first row (thread k handles
     row first + k): one launch on CUDA (also inside a captured graph); on the CPU one launch per
     core from threads once there are min_rows (default MIN_ROWS_PER_THREAD) rows per core (16
@@ -190,7 +197,9 @@ def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows
     launches instead for up to LANES_MAX_ROWS rows."""
     if wp.get_device(device).is_cuda:
         if lanes is not None and rows <= LANES_MAX_ROWS:
-            wp.launch(lanes, dim=(rows, ROW_LANES), inputs=inputs + [0], outputs=outputs, device=device, block_dim=ROW_LANES)
+            wp.launch(
+                lanes, dim=(rows, ROW_LANES), inputs=inputs + [0], outputs=outputs, device=device, block_dim=ROW_LANES
+            )
             return
         wp.launch(kernel, dim=rows, inputs=inputs + [0], outputs=outputs, device=device)
         return
@@ -202,9 +211,15 @@ def launch_rows(kernel, rows: int, inputs: list, outputs: list, device, min_rows
     chunks = cpu_chunks(rows, min_rows)
     graph = _recording()
     if graph is None:
-        run_cpu_chunks(signature, lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
-                       chunks)
+        run_cpu_chunks(
+            signature,
+            lambda c: wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device),
+            chunks,
+        )
         return
-    cmds = [wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device, record_cmd=True) for c in chunks]
+    cmds = [
+        wp.launch(kernel, dim=c[1], inputs=inputs + [c[0]], outputs=outputs, device=device, record_cmd=True)
+        for c in chunks
+    ]
     run_cpu_chunks(signature, lambda k: cmds[k].launch(), list(range(len(cmds))))
     graph.groups.append(cmds)

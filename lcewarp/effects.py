@@ -129,22 +129,48 @@ def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, f
     plan = EffectPlan()
     lights = scene.lights
     any_on = any(l.intensity > 0 for l in lights)
-    plan.set("mechanics", e.mechanics, "default" if e.mechanics else "effects.mechanics = false: optics and chemistry only")
+    plan.set(
+        "mechanics", e.mechanics, "default" if e.mechanics else "effects.mechanics = false: optics and chemistry only"
+    )
     plan.set("light_transport", any_on, "a light with intensity > 0" if any_on else "no light is ever on")
-    plan.set("photobleaching", any_on and e.photobleaching,
-             "attenuation follows the trans fraction" if e.photobleaching else "effects.photobleaching = false: attenuation frozen at 1/l_B")
-    plan.set("relaxation", e.relaxation, "thermal cis-to-trans relaxation" if e.relaxation else "effects.relaxation = false: tau = infinity")
+    plan.set(
+        "photobleaching",
+        any_on and e.photobleaching,
+        "attenuation follows the trans fraction"
+        if e.photobleaching
+        else "effects.photobleaching = false: attenuation frozen at 1/l_B",
+    )
+    plan.set(
+        "relaxation",
+        e.relaxation,
+        "thermal cis-to-trans relaxation" if e.relaxation else "effects.relaxation = false: tau = infinity",
+    )
     arr = scene.material.tau == "arrhenius"
-    plan.set("temperature_dependence", arr, "material.tau = 'arrhenius'" if arr else f"tau fixed at {scene.material.tau} s")
+    plan.set(
+        "temperature_dependence", arr, "material.tau = 'arrhenius'" if arr else f"tau fixed at {scene.material.tau} s"
+    )
     schedule = scene.simulation.temperature_schedule
     varies = bool(schedule) and len({T for _, T in schedule} | {scene.simulation.temperature}) > 1
     if e.thermal_actuation == "auto":
-        plan.set("thermal_actuation", varies, "auto: the temperature schedule changes the temperature" if varies
-                 else "auto: constant stage temperature (its order loss is part of the rest state)")
+        plan.set(
+            "thermal_actuation",
+            varies,
+            "auto: the temperature schedule changes the temperature"
+            if varies
+            else "auto: constant stage temperature (its order loss is part of the rest state)",
+        )
     else:
-        plan.set("thermal_actuation", bool(e.thermal_actuation), f"effects.thermal_actuation = {str(e.thermal_actuation).lower()}")
+        plan.set(
+            "thermal_actuation",
+            bool(e.thermal_actuation),
+            f"effects.thermal_actuation = {str(e.thermal_actuation).lower()}",
+        )
     plan.set("light_schedule", any(l.on is not None for l in lights), "steps cut at light switches")
-    plan.set("skip_steady", e.skip_steady, "dark, relaxed steps launch no kernels" if e.skip_steady else "effects.skip_steady = false")
+    plan.set(
+        "skip_steady",
+        e.skip_steady,
+        "dark, relaxed steps launch no kernels" if e.skip_steady else "effects.skip_steady = false",
+    )
 
     material = scene.material
     tilts = np.array([tilt_bound(size, height, material.alpha_ratio, material.beta) for size, height in post_dims])
@@ -166,8 +192,13 @@ def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, f
         else:
             boxes = reachable_boxes(mesh, tilts)
             meet = any(structures_can_shade_each_other(boxes, -d) for d in directions)
-            plan.set("inter_shadowing", meet, "auto: some structure lies on a ray towards a light from another" if meet
-                     else "auto: no ray towards a light from any structure's reachable region meets another structure")
+            plan.set(
+                "inter_shadowing",
+                meet,
+                "auto: some structure lies on a ray towards a light from another"
+                if meet
+                else "auto: no ray towards a light from any structure's reachable region meets another structure",
+            )
     else:
         plan.set("inter_shadowing", bool(e.shadowing) and any_on, f"effects.shadowing = {str(e.shadowing).lower()}")
 
@@ -180,11 +211,22 @@ def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, f
         else:
             elevation = max(_light_elevation(d) for d in directions)
             overhang = bool(np.any(tilts > math.pi / 2 - elevation))
-            plan.set("self_shadowing", overhang,
-                     f"auto: posts can tilt up to {math.degrees(tilts.max()):.0f} deg and the light rises {math.degrees(elevation):.0f} deg: "
-                     + ("an upper part can overhang the lower one" if overhang else "no part can overhang another along a ray"))
+            plan.set(
+                "self_shadowing",
+                overhang,
+                f"auto: posts can tilt up to {math.degrees(tilts.max()):.0f} deg and the light rises {math.degrees(elevation):.0f} deg: "
+                + (
+                    "an upper part can overhang the lower one"
+                    if overhang
+                    else "no part can overhang another along a ray"
+                ),
+            )
     else:
-        plan.set("self_shadowing", bool(e.self_shadowing) and any_on, f"effects.self_shadowing = {str(e.self_shadowing).lower()}")
+        plan.set(
+            "self_shadowing",
+            bool(e.self_shadowing) and any_on,
+            f"effects.self_shadowing = {str(e.self_shadowing).lower()}",
+        )
     return plan
 
 
@@ -240,7 +282,10 @@ def structure_geometry(mesh) -> tuple[list[bool], list[tuple[float, float]]]:
         c = centres[mesh.element_offsets[s] : mesh.element_offsets[s + 1]]
         v = float(mesh.voxel_sizes[s])
         ijk = np.round((c - c.min(axis=0)) / v).astype(np.int64)
-        lo, hi = mesh.rest_positions[mesh.structure_of_node == s].min(axis=0), mesh.rest_positions[mesh.structure_of_node == s].max(axis=0)
+        lo, hi = (
+            mesh.rest_positions[mesh.structure_of_node == s].min(axis=0),
+            mesh.rest_positions[mesh.structure_of_node == s].max(axis=0),
+        )
         dims.append((float(min(hi[0] - lo[0], hi[1] - lo[1])), float(hi[2] - lo[2])))
         layers = np.unique(ijk[:, 2])
         section = {tuple(x) for x in ijk[ijk[:, 2] == layers[0]][:, :2]}
@@ -253,9 +298,18 @@ def structure_geometry(mesh) -> tuple[list[bool], list[tuple[float, float]]]:
         if len(hull) < 3:
             convex.append(True)
             continue
-        gi, gj = np.meshgrid(np.arange(sec[:, 0].min(), sec[:, 0].max() + 1), np.arange(sec[:, 1].min(), sec[:, 1].max() + 1), indexing="ij")
+        gi, gj = np.meshgrid(
+            np.arange(sec[:, 0].min(), sec[:, 0].max() + 1),
+            np.arange(sec[:, 1].min(), sec[:, 1].max() + 1),
+            indexing="ij",
+        )
         grid = np.stack([gi.ravel(), gj.ravel()], axis=1)
         edges = np.roll(hull, -1, axis=0) - hull
-        inside = np.all(edges[None, :, 0] * (grid[:, None, 1] - hull[None, :, 1]) - edges[None, :, 1] * (grid[:, None, 0] - hull[None, :, 0]) >= -1e-9, axis=1)
+        inside = np.all(
+            edges[None, :, 0] * (grid[:, None, 1] - hull[None, :, 1])
+            - edges[None, :, 1] * (grid[:, None, 0] - hull[None, :, 0])
+            >= -1e-9,
+            axis=1,
+        )
         convex.append(int(inside.sum()) == len(sec))
     return convex, dims

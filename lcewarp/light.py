@@ -33,7 +33,9 @@ class DirectionalLight:
         d = np.asarray(self.direction, dtype=np.float64)
         norm = float(np.linalg.norm(d))
         if d.shape != (3,) or not np.isfinite(norm) or norm == 0.0:
-            raise ValueError(f"light {self.name!r}: direction must be a non-zero finite 3-vector, got {self.direction!r}")
+            raise ValueError(
+                f"light {self.name!r}: direction must be a non-zero finite 3-vector, got {self.direction!r}"
+            )
         if d[2] / norm > 1e-12:
             raise ValueError(
                 f"light {self.name!r}: direction {self.direction!r} travels upwards (+z): light from below the "
@@ -64,7 +66,9 @@ class DirectionalLight:
         return [] if self.on is None else sorted({x for ab in self.on for x in ab})
 
 
-def lamp_pair(direction, intensity: float, half_angle: float = 1.0, on=None, name: str = "lamp") -> list[DirectionalLight]:
+def lamp_pair(
+    direction, intensity: float, half_angle: float = 1.0, on=None, name: str = "lamp"
+) -> list[DirectionalLight]:
     """A finite lamp approximated by two ideal sources at +-half_angle (deg) about `direction`,
     rotated about the vertical; each carries half the lamp's intensity (mW/cm^2)."""
     d = np.asarray(direction, dtype=np.float64)
@@ -189,8 +193,11 @@ class LightTransport:
                 self._change = wp.zeros(1, dtype=wp.float64)
                 self.recursion_sweeps = 0
             needs_bvh = inter_shadowing or self_shadowing
-            self.bvh = (wp.Mesh(points=self.points, indices=model.boundary_triangles, bvh_constructor=bvh_constructor)
-                        if needs_bvh else None)
+            self.bvh = (
+                wp.Mesh(points=self.points, indices=model.boundary_triangles, bvh_constructor=bvh_constructor)
+                if needs_bvh
+                else None
+            )
             # Bounds of each structure, and whether they meet no other's: without self-shadowing a
             # ray leaving an isolated structure starts its BVH query where it leaves the bounds.
             self.skips_own_bounds = self.bvh is not None and not self_shadowing
@@ -205,10 +212,9 @@ class LightTransport:
             # On CUDA the lights march at once, each on a stream of its own: a march ends with a
             # tail of a few long rays (grazing ones that cross a whole row of posts), during which
             # the other light's rays fill the idle GPU. Each light then needs its own scratch.
-            self.concurrent = (wp.get_device(model.device).is_cuda and len(self.lights) > 1
-                               and transport != "recursion")
+            self.concurrent = wp.get_device(model.device).is_cuda and len(self.lights) > 1 and transport != "recursion"
             self._scratch = [MarchScratch(n, surface) for _ in range(len(self.lights) if self.concurrent else 1)]
-            self._streams = ([wp.Stream(model.device) for _ in self.lights] if self.concurrent else [])
+            self._streams = [wp.Stream(model.device) for _ in self.lights] if self.concurrent else []
             self._last_marched = 0
             self._all_nodes = wp.zeros(0, dtype=wp.int32)
         # The surface march's first-stage nodes, per light: the boundary nodes (those whose ray
@@ -245,10 +251,13 @@ class LightTransport:
                 self.surface_nodes.append(wp.array(boundary, dtype=wp.int32, device=m.device))
                 continue
             block = self._surface_blocks(boundary, light)
-            self.surface_nodes.append(wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device))
+            self.surface_nodes.append(
+                wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device)
+            )
             if (block == 1).any():
-                self._ties.append((k, int((block == 0).sum()),
-                                   wp.array(boundary[block == 1], dtype=wp.int32, device=m.device)))
+                self._ties.append(
+                    (k, int((block == 0).sum()), wp.array(boundary[block == 1], dtype=wp.int32, device=m.device))
+                )
         ties = max((len(t[2]) for t in self._ties), default=0)
         self._tie_marched = wp.zeros(ties, dtype=wp.int32, device=m.device)
         self._tie_before = wp.zeros(ties, dtype=wp.int32, device=m.device)
@@ -265,18 +274,36 @@ class LightTransport:
             marched, before = self._tie_marched[:n], self._tie_before[:n]
             self._first_stage_marches(ties, self.lights[k], marched)
             wp.utils.array_scan(marched, before, inclusive=False)
-            wp.launch(optics.partition_marched, dim=n, inputs=[ties, marched, before, first],
-                      outputs=[self.surface_nodes[k]], device=m.device)
+            wp.launch(
+                optics.partition_marched,
+                dim=n,
+                inputs=[ties, marched, before, first],
+                outputs=[self.surface_nodes[k]],
+                device=m.device,
+            )
             self.kernel_launches["order"] += 1
 
     def _first_stage_marches(self, nodes: wp.array, light, marched: wp.array) -> None:
         """marched[k] = 1 if the first stage marches nodes[k] for `light` at the current points
         (optics.surface_stage_marches)."""
         m = self.model
-        wp.launch(optics.surface_stage_marches, dim=nodes.shape[0],
-                  inputs=[self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements,
-                          m.node_element_corner, nodes, wp.vec3(*light.toward_light), int(self.self_shadowing)],
-                  outputs=[marched], device=m.device)
+        wp.launch(
+            optics.surface_stage_marches,
+            dim=nodes.shape[0],
+            inputs=[
+                self.points,
+                m.hexes,
+                m.face_neighbors,
+                m.node_element_offsets,
+                m.node_elements,
+                m.node_element_corner,
+                nodes,
+                wp.vec3(*light.toward_light),
+                int(self.self_shadowing),
+            ],
+            outputs=[marched],
+            device=m.device,
+        )
 
     def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
         """Each boundary node's block in the first stage's GPU order (see order_first_stage) at the
@@ -288,7 +315,7 @@ class LightTransport:
         along[faces_along(m.mesh, light.toward_light)] = True
         return np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
 
-    def _scratch_of(self, k: int) -> "MarchScratch":
+    def _scratch_of(self, k: int) -> MarchScratch:
         return self._scratch[k if self.concurrent else 0]
 
     @property
@@ -320,15 +347,25 @@ class LightTransport:
             device=m.device,
         )
         self.kernel_launches["attenuation"] += 1
-        wp.launch(optics.boundary_points_f32, dim=m.node_count, inputs=[state.positions], outputs=[self.points], device=m.device)
+        wp.launch(
+            optics.boundary_points_f32,
+            dim=m.node_count,
+            inputs=[state.positions],
+            outputs=[self.points],
+            device=m.device,
+        )
         if self.bvh is not None:
             self.bvh.refit()
             self.kernel_launches["refit"] += 1
         if self.skips_own_bounds:
             self._structure_bounds()
-            wp.launch(optics.isolated_structures, dim=len(self.structure_isolated),
-                      inputs=[self.structure_lower, self.structure_upper, 2.0 * float(self.offset)],
-                      outputs=[self.structure_isolated], device=m.device)
+            wp.launch(
+                optics.isolated_structures,
+                dim=len(self.structure_isolated),
+                inputs=[self.structure_lower, self.structure_upper, 2.0 * float(self.offset)],
+                outputs=[self.structure_isolated],
+                device=m.device,
+            )
             self.kernel_launches["bounds"] += 1
 
     def _structure_bounds(self, chunk: int = BOUNDS_CHUNK) -> None:
@@ -336,9 +373,13 @@ class LightTransport:
         m = self.model
         self.structure_lower.fill_(wp.vec3(np.inf))
         self.structure_upper.fill_(wp.vec3(-np.inf))
-        wp.launch(optics.structure_bounds, dim=(m.node_count + chunk - 1) // chunk,
-                  inputs=[self.points, m.structure_of_node, chunk],
-                  outputs=[self.structure_lower, self.structure_upper], device=m.device)
+        wp.launch(
+            optics.structure_bounds,
+            dim=(m.node_count + chunk - 1) // chunk,
+            inputs=[self.points, m.structure_of_node, chunk],
+            outputs=[self.structure_lower, self.structure_upper],
+            device=m.device,
+        )
 
     def optical_depths(self, state, which) -> None:
         """Recompute the optical depth of the lights with indices in `which` if stale."""
@@ -375,11 +416,19 @@ class LightTransport:
         if not self.surface_stages:
             stages = [(optics.march_optical_depth, optics.EXACT_RAYS, m.node_count)]
         else:
-            stages = [(optics.march_surface_rays, optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]),
-                      (optics.march_interior_rays, optics.INTERIOR_RAYS, m.node_count)]
+            stages = [
+                (optics.march_surface_rays, optics.SURFACE_RAYS, self.surface_nodes[k].shape[0]),
+                (optics.march_interior_rays, optics.INTERIOR_RAYS, m.node_count),
+            ]
         for kernel, stage, rows in stages:
-            launch_rows(kernel, rows, self.march_inputs(k, stage=stage), self.march_outputs(k), m.device,
-                        min_rows=MIN_RAYS_PER_THREAD)
+            launch_rows(
+                kernel,
+                rows,
+                self.march_inputs(k, stage=stage),
+                self.march_outputs(k),
+                m.device,
+                min_rows=MIN_RAYS_PER_THREAD,
+            )
         self._last_marched = k
 
     def march_inputs(self, k: int, use_bvh: bool | None = None, stage: int = optics.EXACT_RAYS) -> list:
@@ -389,18 +438,40 @@ class LightTransport:
         m = self.model
         use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
-            self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
-            self.attenuation, self.bvh.id if self.bvh is not None else 0, int(use_bvh), m.triangle_element,
-            m.triangle_structure, m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
-            self.structure_lower, self.structure_upper, self.structure_isolated,
-            wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.max_optical_depth), float(self.offset),
+            self.points,
+            m.hexes,
+            m.face_neighbors,
+            m.node_element_offsets,
+            m.node_elements,
+            m.node_element_corner,
+            self.attenuation,
+            self.bvh.id if self.bvh is not None else 0,
+            int(use_bvh),
+            m.triangle_element,
+            m.triangle_structure,
+            m.structure_of_node,
+            int(self.inter_shadowing),
+            int(self.self_shadowing),
+            self.structure_lower,
+            self.structure_upper,
+            self.structure_isolated,
+            wp.vec3(*self.lights[k].toward_light),
+            self._ray_spaces[k],
+            float(self.max_optical_depth),
+            float(self.offset),
             self.surface_nodes[k] if stage == optics.SURFACE_RAYS else self._all_nodes,
         ]
 
     def march_outputs(self, k: int) -> list:
         """The outputs of march_optical_depth for light k."""
         scratch = self._scratch_of(k)
-        return [self.optical_depth[k], scratch.path_steps, scratch.bvh_queries, scratch.outside_ready, scratch.outside_depth]
+        return [
+            self.optical_depth[k],
+            scratch.path_steps,
+            scratch.bvh_queries,
+            scratch.outside_ready,
+            scratch.outside_depth,
+        ]
 
     def _solve_recursion(self, k: int, check_every: int = 8, max_sweeps: int = 100_000) -> None:
         """Optical depth of light k from the upstream recursion (Jacobi sweeps from the last
@@ -412,10 +483,23 @@ class LightTransport:
             optics.upstream_system,
             dim=m.node_count,
             inputs=[
-                self.points, m.hexes, m.face_neighbors, m.node_element_offsets, m.node_elements, m.node_element_corner,
-                self.attenuation, self.bvh.id if use_bvh else 0, int(use_bvh), m.boundary_triangles, m.triangle_structure,
-                m.structure_of_node, int(self.inter_shadowing), int(self.self_shadowing),
-                wp.vec3(*self.lights[k].toward_light), self._ray_spaces[k], float(self.offset),
+                self.points,
+                m.hexes,
+                m.face_neighbors,
+                m.node_element_offsets,
+                m.node_elements,
+                m.node_element_corner,
+                self.attenuation,
+                self.bvh.id if use_bvh else 0,
+                int(use_bvh),
+                m.boundary_triangles,
+                m.triangle_structure,
+                m.structure_of_node,
+                int(self.inter_shadowing),
+                int(self.self_shadowing),
+                wp.vec3(*self.lights[k].toward_light),
+                self._ray_spaces[k],
+                float(self.offset),
             ],
             outputs=[self.upstream, self.coefficient, self.source],
             device=m.device,
@@ -426,18 +510,30 @@ class LightTransport:
         while True:
             self._change.zero_()
             for _ in range(check_every):
-                wp.launch(optics.upstream_sweep, dim=m.node_count, inputs=[self.upstream, self.coefficient, self.source, old],
-                          outputs=[new, self._change], device=m.device)
+                wp.launch(
+                    optics.upstream_sweep,
+                    dim=m.node_count,
+                    inputs=[self.upstream, self.coefficient, self.source, old],
+                    outputs=[new, self._change],
+                    device=m.device,
+                )
                 old, new = new, old
             sweeps += check_every
             if float(self._change.numpy()[0]) <= self.recursion_tol or sweeps >= max_sweeps:
                 break
         if sweeps >= max_sweeps:
-            raise RuntimeError(f"light {self.lights[k].name!r}: upstream recursion not converged in {max_sweeps} sweeps")
+            raise RuntimeError(
+                f"light {self.lights[k].name!r}: upstream recursion not converged in {max_sweeps} sweeps"
+            )
         self.transmission[k], self._sweep_buffer = old, new
         self.recursion_sweeps = sweeps
-        wp.launch(optics.transmission_to_depth, dim=m.node_count, inputs=[old, float(self.max_optical_depth)],
-                  outputs=[self.optical_depth[k]], device=m.device)
+        wp.launch(
+            optics.transmission_to_depth,
+            dim=m.node_count,
+            inputs=[old, float(self.max_optical_depth)],
+            outputs=[self.optical_depth[k]],
+            device=m.device,
+        )
 
     def lights_on(self, t: float) -> list[int]:
         return [k for k, light in enumerate(self.lights) if light.is_on(t) and light.intensity > 0]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lcewarp.kernels.hyperelastic import MaterialParams
-
 import warp as wp
+
+from lcewarp.kernels.hyperelastic import MaterialParams
 
 VOLUMETRIC_LAWS = {"log": 0, "quadratic": 1}
 GAS_CONSTANT = 8.314462618  # J/(mol K)
@@ -67,7 +67,9 @@ class Material:
         for name, ok in checks.items():
             value = getattr(self, name)
             if not ok or not (math.isfinite(value) or (name == "Im" and value == math.inf)):
-                raise ValueError(f"material.{name} = {value!r} is out of range (kappa, mu > 0; Im > 3; alpha_ratio, beta >= 0)")
+                raise ValueError(
+                    f"material.{name} = {value!r} is out of range (kappa, mu > 0; Im > 3; alpha_ratio, beta >= 0)"
+                )
         if not (math.isfinite(self.beer_length) and self.beer_length > 0):
             raise ValueError(f"material.beer_length = {self.beer_length!r} um must be positive and finite")
         if not (math.isfinite(self.gamma) and self.gamma > 0):
@@ -76,7 +78,9 @@ class Material:
             if self.tau != "arrhenius":
                 raise ValueError(f"material.tau must be a time in s (> 0) or 'arrhenius', got {self.tau!r}")
         elif not (self.tau > 0 and not math.isnan(self.tau)):
-            raise ValueError(f"material.tau = {self.tau!r} s must be > 0 (use math.inf for no relaxation) or 'arrhenius'")
+            raise ValueError(
+                f"material.tau = {self.tau!r} s must be > 0 (use math.inf for no relaxation) or 'arrhenius'"
+            )
         if self.volumetric not in VOLUMETRIC_LAWS:
             raise ValueError(f"material.volumetric must be one of {sorted(VOLUMETRIC_LAWS)}, got {self.volumetric!r}")
 

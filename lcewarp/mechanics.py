@@ -41,7 +41,7 @@ from lcewarp.kernels import hex8, linalg, stiffness_cpu
 class EquilibriumError(RuntimeError):
     """The equilibrium solve failed; ``report`` holds the iteration history."""
 
-    def __init__(self, message: str, report: "SolveReport"):
+    def __init__(self, message: str, report: SolveReport):
         super().__init__(message)
         self.report = report
 
@@ -189,10 +189,17 @@ class EquilibriumSolver:
         outputs = [self.element_energy, grad, self.invalid]
 
         if wp.get_device(m.device).is_cuda or m.element_count < THREADED_GRADIENT_ELEMENTS:
-            wp.launch(hex8.element_energy_gradient, dim=m.element_count, inputs=[m.elements] + args, outputs=outputs,
-                      device=m.device)
+            wp.launch(
+                hex8.element_energy_gradient,
+                dim=m.element_count,
+                inputs=[m.elements] + args,
+                outputs=outputs,
+                device=m.device,
+            )
         else:
-            launch_element_groups(hex8.element_energy_gradient, m.element_groups, args, outputs, m.device, GRADIENT_CHUNK)
+            launch_element_groups(
+                hex8.element_energy_gradient, m.element_groups, args, outputs, m.device, GRADIENT_CHUNK
+            )
         energy = wp.utils.array_sum(self.element_energy)
         if m.external_force is not None:
             wp.launch(
@@ -212,20 +219,36 @@ class EquilibriumSolver:
         m = self.model
         self.values.zero_()
         # The Gauss point terms are independent: one launch on CUDA, one per core on the CPU.
-        launch_rows(hex8.gauss_point_terms, m.element_count * 8, [m.rest_positions, positions, m.hexes, trans_fraction,
-                    self.material_params], [self.gauss_terms], m.device, min_rows=2048)
+        launch_rows(
+            hex8.gauss_point_terms,
+            m.element_count * 8,
+            [m.rest_positions, positions, m.hexes, trans_fraction, self.material_params],
+            [self.gauss_terms],
+            m.device,
+            min_rows=2048,
+        )
         if wp.get_device(m.device).is_cuda:
             # 36 threads per element (one per block pair).
-            wp.launch(hex8.element_stiffness, dim=m.element_count * 36,
-                      inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks], outputs=[self.values],
-                      device=m.device)
+            wp.launch(
+                hex8.element_stiffness,
+                dim=m.element_count * 36,
+                inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
+                outputs=[self.values],
+                device=m.device,
+            )
             return
         # On the CPU one thread per element, which computes each Gauss point's shape gradients once
         # instead of once per block (1.6x faster on one post), and one launch per core from threads
         # by groups of elements that share no node, whose blocks are distinct, so that the threads'
         # adds never meet.
-        launch_element_groups(stiffness_cpu.element_stiffness_per_element, m.element_groups,
-                              [m.director, self.material_params, self.gauss_terms, m.element_blocks], [self.values], m.device, 64)
+        launch_element_groups(
+            stiffness_cpu.element_stiffness_per_element,
+            m.element_groups,
+            [m.director, self.material_params, self.gauss_terms, m.element_blocks],
+            [self.values],
+            m.device,
+            64,
+        )
 
     def assemble_hessian(self, positions, trans_fraction) -> None:
         """Stiffness blocks at ``positions`` into ``self.values``, the multigrid's coarse operators
@@ -248,8 +271,14 @@ class EquilibriumSolver:
     def hessian_product(self, x, y) -> None:
         """y = P (H + shift) x with the last assembled Hessian."""
         m = self.model
-        launch_rows(linalg.bsr_mv_free, m.node_count, [m.row_length, m.columns, self.values, x, m.fixed, self.shift], [y],
-                    m.device, lanes=linalg.bsr_mv_free_lanes)
+        launch_rows(
+            linalg.bsr_mv_free,
+            m.node_count,
+            [m.row_length, m.columns, self.values, x, m.fixed, self.shift],
+            [y],
+            m.device,
+            lanes=linalg.bsr_mv_free_lanes,
+        )
 
     def min_jacobian(self, positions) -> float:
         """Smallest det F over every element's Gauss points and corners."""
@@ -279,8 +308,14 @@ class EquilibriumSolver:
         m = self.model
         if self._use_graph:
             blocks = (m.node_count + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
-            wp.launch(tiled, dim=blocks * linalg.DOT_BLOCK, inputs=inputs, outputs=outputs, block_dim=linalg.DOT_BLOCK,
-                      device=m.device)
+            wp.launch(
+                tiled,
+                dim=blocks * linalg.DOT_BLOCK,
+                inputs=inputs,
+                outputs=outputs,
+                block_dim=linalg.DOT_BLOCK,
+                device=m.device,
+            )
         else:
             launch(serial, m.node_count, inputs, outputs, m.device)
 
@@ -330,7 +365,9 @@ class EquilibriumSolver:
         n, dev = self.model.node_count, self.model.device
         launch_rows(linalg.pcg_update_xr, n, [self.rz, self.pq, self.cg_p, self.cg_q], [self.direction, self.cg_r], dev)
         self._precondition(self.cg_r, self.cg_z)
-        self._reduce(linalg.residual_dots_tiled, linalg.residual_dots_serial, [self.cg_r, self.cg_z], [self.rz_new, self.rr])
+        self._reduce(
+            linalg.residual_dots_tiled, linalg.residual_dots_serial, [self.cg_r, self.cg_z], [self.rz_new, self.rr]
+        )
         launch_rows(linalg.pcg_update_p, n, [self.rz, self.rz_new, self.pq, self.cg_z], [self.cg_p], dev)
         launch(linalg.pcg_advance, 1, [self.rz, self.rz_new, self.rr, self.pq, self.tol2], [self.counters], dev)
 
@@ -554,7 +591,9 @@ class EquilibriumSolver:
     def _trial(self, x, tf, alpha: float) -> tuple[float, bool]:
         """self.trial = x + alpha direction; its (energy, valid), its gradient in self.trial_gradient."""
         m = self.model
-        wp.launch(linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device)
+        wp.launch(
+            linalg.axpy_to, dim=m.node_count, inputs=[x, alpha, self.direction], outputs=[self.trial], device=m.device
+        )
         return self.energy_gradient(self.trial, tf, self.trial_gradient)
 
     def _line_search(self, x, tf, energy: float, gnorm: float, slope: float, tentative: bool = False):

@@ -48,7 +48,9 @@ class Model:
             self.fixed = wp.array(self.fixed_mask.astype(np.float64), dtype=wp.vec3d)
             self.external_force = None
             if external_force is not None:
-                self.external_force = wp.array(np.asarray(external_force, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d)
+                self.external_force = wp.array(
+                    np.asarray(external_force, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d
+                )
             row_length, columns, element_blocks, diag_index = block_sparsity(mesh)
             self.row_length = wp.array(row_length, dtype=wp.int32)
             self.columns = wp.array(columns, dtype=wp.int32)
@@ -67,8 +69,9 @@ class Model:
             self.structure_of_node = wp.array(mesh.structure_of_node, dtype=wp.int32)
             self.elements = wp.array(np.arange(mesh.element_count, dtype=np.int32))  # for kernels over an element list
             # CPU only: element groups without shared nodes, whose launches threads can run at once.
-            self.element_groups = ([wp.array(g, dtype=wp.int32) for g in element_colors(mesh)]
-                                   if self.device == "cpu" else None)
+            self.element_groups = (
+                [wp.array(g, dtype=wp.int32) for g in element_colors(mesh)] if self.device == "cpu" else None
+            )
         self.material_params = self.material.kernel_params()
 
     @property

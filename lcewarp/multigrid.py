@@ -58,7 +58,9 @@ def coarsen(mesh, fixed: np.ndarray):
         coarse = np.zeros(shape, dtype=bool)
         coarse[ijk[:, 0] // 2, ijk[:, 1] // 2, ijk[:, 2] // 2] = True
         d = mesh.director[mesh.element_offsets[s]]
-        structures.append(StructureCells(coarse, origin, 2 * v, d, clamp="none", name=mesh.names[s] if mesh.names else f"s{s}"))
+        structures.append(
+            StructureCells(coarse, origin, 2 * v, d, clamp="none", name=mesh.names[s] if mesh.names else f"s{s}")
+        )
         fine_ijk.append(ijk)
     cmesh = build_hex_mesh(structures)
     N = mesh.node_count
@@ -77,8 +79,9 @@ def coarsen(mesh, fixed: np.ndarray):
         n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
         e0, e1 = mesh.element_offsets[s], mesh.element_offsets[s + 1]
         ijk = fine_ijk[s]
-        children[lookup[np.ravel_multi_index((ijk // 2).T, cells_c.shape)], octant_of_bits[(ijk % 2) @ np.array([1, 2, 4])]] = \
-            np.arange(e0, e1)
+        children[
+            lookup[np.ravel_multi_index((ijk // 2).T, cells_c.shape)], octant_of_bits[(ijk % 2) @ np.array([1, 2, 4])]
+        ] = np.arange(e0, e1)
         # Parent coarse cell of each fine node: that of the first fine hex it belongs to.
         owner = np.full(n1 - n0, -1, dtype=np.int64)
         nodes = mesh.hexes[e0:e1].reshape(-1) - n0
@@ -188,8 +191,15 @@ class MultigridPreconditioner:
     atomics are plain adds. Deeper levels always use the blocks of the level above.
     """
 
-    def __init__(self, solver, sweeps: int = 3, coarse_sweeps: int = 6, max_coarse_nodes: int = 120, max_levels: int = 8,
-                 galerkin: str = "auto"):
+    def __init__(
+        self,
+        solver,
+        sweeps: int = 3,
+        coarse_sweeps: int = 6,
+        max_coarse_nodes: int = 120,
+        max_levels: int = 8,
+        galerkin: str = "auto",
+    ):
         from lcewarp.model import Model
 
         if galerkin not in ("auto", "blocks", "elements"):
@@ -218,12 +228,22 @@ class MultigridPreconditioner:
             prev = self.levels[-1]
             prev.parents = wp.array(parents, dtype=wp.int32, device=device)
             prev.weights = wp.array(weights, dtype=wp.float64, device=device)
-            prev.restriction = tuple(wp.array(a, device=device) for a in transpose_prolongation(parents, weights, cmesh.node_count))
+            prev.restriction = tuple(
+                wp.array(a, device=device) for a in transpose_prolongation(parents, weights, cmesh.node_count)
+            )
             with wp.ScopedDevice(device):
-                lv = Level(cmodel, cmodel.row_length, cmodel.columns, wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
-                           wp.zeros(cmesh.node_count, dtype=wp.mat33d), diag=cmodel.diag_index,
-                           children=wp.array(children, dtype=wp.int32),
-                           transpose=wp.array(transpose_blocks(cmodel.row_length.numpy(), cmodel.columns.numpy()), dtype=wp.int32))
+                lv = Level(
+                    cmodel,
+                    cmodel.row_length,
+                    cmodel.columns,
+                    wp.zeros(cmodel.block_count, dtype=solver.values.dtype),
+                    wp.zeros(cmesh.node_count, dtype=wp.mat33d),
+                    diag=cmodel.diag_index,
+                    children=wp.array(children, dtype=wp.int32),
+                    transpose=wp.array(
+                        transpose_blocks(cmodel.row_length.numpy(), cmodel.columns.numpy()), dtype=wp.int32
+                    ),
+                )
             self.levels.append(lv)
             mesh, fixed = cmesh, cfixed
         for lv in self.levels:
@@ -248,20 +268,61 @@ class MultigridPreconditioner:
             lv.values.zero_()
             if k == 1 and self.galerkin == "elements":
                 m, cm, solver = fine.model, lv.model, self.solver
-                wp.launch(coarsening.coarse_cell_stiffness, dim=cm.element_count * 36,
-                          inputs=[m.director, solver.material_params, solver.gauss_terms, m.hexes, m.fixed, lv.children, cm.hexes,
-                                  cm.fixed, cm.element_blocks], outputs=[lv.values], device=dev)
+                wp.launch(
+                    coarsening.coarse_cell_stiffness,
+                    dim=cm.element_count * 36,
+                    inputs=[
+                        m.director,
+                        solver.material_params,
+                        solver.gauss_terms,
+                        m.hexes,
+                        m.fixed,
+                        lv.children,
+                        cm.hexes,
+                        cm.fixed,
+                        cm.element_blocks,
+                    ],
+                    outputs=[lv.values],
+                    device=dev,
+                )
             else:
                 values = self.solver.values if k == 1 else fine.values
                 # A coarse row is ~20x a fine row's work: worth a thread from 64 rows on.
-                launch_rows(linalg.galerkin_rows, lv.model.node_count,
-                            [*fine.restriction, fine.model.row_length, fine.model.columns, values, fine.model.fixed, fine.parents,
-                             fine.weights, lv.model.fixed, lv.row_length, lv.columns], [lv.values], dev, min_rows=64,
-                            lanes=linalg.galerkin_rows_lanes)
-                launch_rows(linalg.mirror_lower_blocks, lv.model.node_count, [lv.row_length, lv.columns, lv.transpose], [lv.values], dev,
-                            lanes=linalg.mirror_lower_blocks_lanes)
-            wp.launch(linalg.block_jacobi_inverse, dim=lv.model.node_count,
-                      inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift], outputs=[lv.inverse], device=dev)
+                launch_rows(
+                    linalg.galerkin_rows,
+                    lv.model.node_count,
+                    [
+                        *fine.restriction,
+                        fine.model.row_length,
+                        fine.model.columns,
+                        values,
+                        fine.model.fixed,
+                        fine.parents,
+                        fine.weights,
+                        lv.model.fixed,
+                        lv.row_length,
+                        lv.columns,
+                    ],
+                    [lv.values],
+                    dev,
+                    min_rows=64,
+                    lanes=linalg.galerkin_rows_lanes,
+                )
+                launch_rows(
+                    linalg.mirror_lower_blocks,
+                    lv.model.node_count,
+                    [lv.row_length, lv.columns, lv.transpose],
+                    [lv.values],
+                    dev,
+                    lanes=linalg.mirror_lower_blocks_lanes,
+                )
+            wp.launch(
+                linalg.block_jacobi_inverse,
+                dim=lv.model.node_count,
+                inputs=[lv.values, lv.diag, lv.model.fixed, self._zero_shift],
+                outputs=[lv.inverse],
+                device=dev,
+            )
 
     def _coarsest_inverse(self, lv: Level) -> None:
         """Dense inverse of every structure's operator on the coarsest level (host, once)."""
@@ -307,7 +368,13 @@ class MultigridPreconditioner:
         lam = 1.0
         for _ in range(iterations):
             self._matvec(k, x, lv.tmp)
-            wp.launch(linalg.apply_block_diagonal, dim=m.node_count, inputs=[self._inverse(k), lv.tmp], outputs=[lv.e], device=m.device)
+            wp.launch(
+                linalg.apply_block_diagonal,
+                dim=m.node_count,
+                inputs=[self._inverse(k), lv.tmp],
+                outputs=[lv.e],
+                device=m.device,
+            )
             y = lv.e.numpy()
             lam = float(np.linalg.norm(y) / max(np.linalg.norm(x.numpy()), 1e-300))
             x.assign(y / max(np.linalg.norm(y), 1e-300))
@@ -323,8 +390,14 @@ class MultigridPreconditioner:
             self.solver.hessian_product(x, y)
             return
         m = lv.model
-        launch_rows(linalg.bsr_mv_free, m.node_count, [lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift], [y],
-                    m.device, lanes=linalg.bsr_mv_free_lanes)
+        launch_rows(
+            linalg.bsr_mv_free,
+            m.node_count,
+            [lv.row_length, lv.columns, lv.values, x, m.fixed, self._zero_shift],
+            [y],
+            m.device,
+            lanes=linalg.bsr_mv_free_lanes,
+        )
 
     def _inverse(self, k: int):
         return self.solver.block_inverse if k == 0 else self.levels[k].inverse
@@ -375,14 +448,26 @@ class MultigridPreconditioner:
             current = e if steps % 2 == 0 else lv.tmp
             # a = 0: the stale (finite) direction in lv.d drops out.
             other = lv.tmp if current is e else e
-            launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current], [lv.d, other],
-                        dev, lanes=linalg.chebyshev_step_lanes)
+            launch_rows(
+                linalg.chebyshev_step,
+                n,
+                op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current],
+                [lv.d, other],
+                dev,
+                lanes=linalg.chebyshev_step_lanes,
+            )
             current, steps = other, steps - 1
         for _ in range(steps):
             other = lv.tmp if current is e else e
             rho_new = 1.0 / (2.0 * sigma - rho)
-            launch_rows(linalg.chebyshev_step, n, op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
-                        [lv.d, other], dev, lanes=linalg.chebyshev_step_lanes)
+            launch_rows(
+                linalg.chebyshev_step,
+                n,
+                op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
+                [lv.d, other],
+                dev,
+                lanes=linalg.chebyshev_step_lanes,
+            )
             current, rho = other, rho_new
         assert current is e
 
@@ -392,14 +477,29 @@ class MultigridPreconditioner:
         n, dev = m.node_count, m.device
         if k == len(self.levels) - 1:
             # A row costs 3 x 3 n_s products (~25x a fine row's): worth a thread from 1,024 rows on.
-            launch_rows(linalg.dense_block_solve, n, [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
-                        [e], dev, min_rows=1024, lanes=linalg.dense_block_solve_lanes)
+            launch_rows(
+                linalg.dense_block_solve,
+                n,
+                [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
+                [e],
+                dev,
+                min_rows=1024,
+                lanes=linalg.dense_block_solve_lanes,
+            )
             return
         self._smooth(k, rhs, e, from_zero=True)
-        launch_rows(linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev, lanes=linalg.residual_free_lanes)
+        launch_rows(
+            linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev, lanes=linalg.residual_free_lanes
+        )
         coarse = self.levels[k + 1]
-        launch_rows(linalg.restrict, coarse.model.node_count, [*lv.restriction, lv.r, coarse.model.fixed], [coarse.rhs], dev,
-                    lanes=linalg.restrict_lanes)
+        launch_rows(
+            linalg.restrict,
+            coarse.model.node_count,
+            [*lv.restriction, lv.r, coarse.model.fixed],
+            [coarse.rhs],
+            dev,
+            lanes=linalg.restrict_lanes,
+        )
         self._vcycle(k + 1, coarse.rhs, coarse.e)
         # The post-smoothing starts from e + P e_coarse, in lv.tmp when its degree is odd (see _smooth).
         start = lv.tmp if self._sweeps(k) % 2 == 1 else e

@@ -40,6 +40,8 @@ class TopFaces:
         tip = centroid - self.rest_centroid
         q = top - centroid[self.structure]
         p = self.rest_offsets
-        cross = np.bincount(self.structure, weights=p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0], minlength=self.structure_count)
+        cross = np.bincount(
+            self.structure, weights=p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0], minlength=self.structure_count
+        )
         dot = np.bincount(self.structure, weights=p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1], minlength=self.structure_count)
         return tip, np.degrees(np.arctan2(cross, dot))

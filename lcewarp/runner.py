@@ -88,29 +88,54 @@ def build(scene: Scene, device: str | None = None) -> Setup:
     _check_memory(sum(int(s.cells.sum()) for s in structures), device)
     mesh = build_hex_mesh(structures)
     m = scene.material
-    material = Material(kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta,
-                        beer_length=m.beer_length, tau=m.tau)
+    material = Material(
+        kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta, beer_length=m.beer_length, tau=m.tau
+    )
     model = Model(mesh, material, device=device)
     lights = []
     for k, l in enumerate(scene.lights):
         name = l.name or f"light{k}"
         on = [tuple(iv) for iv in l.on] if l.on is not None else None
-        lights += lamp_pair(l.direction, l.intensity, l.half_angle, on, name) if l.lamp_pair else [DirectionalLight(l.direction, l.intensity, on, name)]
+        lights += (
+            lamp_pair(l.direction, l.intensity, l.half_angle, on, name)
+            if l.lamp_pair
+            else [DirectionalLight(l.direction, l.intensity, on, name)]
+        )
     plan = plan_effects(scene, mesh, *structure_geometry(mesh))
     effects = plan.decisions
     simulation = Simulation(
-        model, lights, temperature=sim.temperature, mechanics=plan.ran("mechanics"),
-        inter_shadowing=plan.ran("inter_shadowing"), self_shadowing=plan.ran("self_shadowing"),
-        photobleaching=plan.ran("photobleaching"), relaxation=plan.ran("relaxation"), coupling=sim.coupling,
-        solver_options=SolverOptions(rtol=sim.rtol, preconditioner=sim.preconditioner,
-                                     stiffness_precision=sim.stiffness_precision), tau_reference=m.tau_reference,
-        temperature_schedule=sim.temperature_schedule, thermal_actuation=plan.ran("thermal_actuation"),
-        skip_steady=plan.ran("skip_steady"), light_transport=sim.light_transport,
+        model,
+        lights,
+        temperature=sim.temperature,
+        mechanics=plan.ran("mechanics"),
+        inter_shadowing=plan.ran("inter_shadowing"),
+        self_shadowing=plan.ran("self_shadowing"),
+        photobleaching=plan.ran("photobleaching"),
+        relaxation=plan.ran("relaxation"),
+        coupling=sim.coupling,
+        solver_options=SolverOptions(
+            rtol=sim.rtol, preconditioner=sim.preconditioner, stiffness_precision=sim.stiffness_precision
+        ),
+        tau_reference=m.tau_reference,
+        temperature_schedule=sim.temperature_schedule,
+        thermal_actuation=plan.ran("thermal_actuation"),
+        skip_steady=plan.ran("skip_steady"),
+        light_transport=sim.light_transport,
         light_cutoff=sim.light_cutoff,
     )
     surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
-    return Setup(scene, mesh, model, simulation, lights, names, rest_centers, effects,
-                 surface_nodes, surface_quads.reshape(-1, 4))
+    return Setup(
+        scene,
+        mesh,
+        model,
+        simulation,
+        lights,
+        names,
+        rest_centers,
+        effects,
+        surface_nodes,
+        surface_quads.reshape(-1, 4),
+    )
 
 
 # Device memory per hex and per node of the model and solver (bytes), measured from the arrays
@@ -176,12 +201,20 @@ def _header(setup: Setup, fields):
         "effects": json.dumps(setup.effects),
     }
     return ResultHeader(
-        rest_positions=mesh.rest_positions, hexes=mesh.hexes, structure_of_node=mesh.structure_of_node,
-        structure_names=setup.names, rest_centers=setup.rest_centers, surface_nodes=setup.surface_nodes,
-        surface_quads=setup.surface_quads, structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
-        light_directions=[l.direction for l in setup.lights], light_intensities=[l.intensity for l in setup.lights],
-        light_names=[l.name for l in setup.lights], light_on_intervals=[l.on for l in setup.lights],
-        fields=list(fields), attrs=attrs,
+        rest_positions=mesh.rest_positions,
+        hexes=mesh.hexes,
+        structure_of_node=mesh.structure_of_node,
+        structure_names=setup.names,
+        rest_centers=setup.rest_centers,
+        surface_nodes=setup.surface_nodes,
+        surface_quads=setup.surface_quads,
+        structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
+        light_directions=[l.direction for l in setup.lights],
+        light_intensities=[l.intensity for l in setup.lights],
+        light_names=[l.name for l in setup.lights],
+        light_on_intervals=[l.on for l in setup.lights],
+        fields=list(fields),
+        attrs=attrs,
     )
 
 
@@ -212,7 +245,9 @@ def run(
     if scene.simulation.model != "fem":
         from lcewarp.reduced import run_reduced
 
-        return run_reduced(scene, device=device, out_dir=Path(out_dir or scene.output.dir), write_files=write_files, progress=progress)
+        return run_reduced(
+            scene, device=device, out_dir=Path(out_dir or scene.output.dir), write_files=write_files, progress=progress
+        )
     setup = build(scene, device)
     return _time_loop(setup, Path(out_dir or scene.output.dir), write_files, resume, progress)
 
@@ -242,7 +277,9 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         if checkpoint is not None:
             t0, positions, trans, frames, scene_text, shape_history = checkpoint
             if scene_text != scene_to_toml(scene):
-                raise SceneError(f"--resume: {h5_path} was written for a different scene; remove it or run without --resume")
+                raise SceneError(
+                    f"--resume: {h5_path} was written for a different scene; remove it or run without --resume"
+                )
             state.positions.assign(positions)
             state.trans_fraction.assign(trans)
             state.time = t0
@@ -263,13 +300,24 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         x = state.positions.numpy().copy()
         trans = state.trans_fraction.numpy().copy()
         tip, twist = top.measure(x)
-        values = {"positions": x, "trans_fraction": trans, "intensity": state.intensity.numpy().copy() if "intensity" in fields else None}
+        values = {
+            "positions": x,
+            "trans_fraction": trans,
+            "intensity": state.intensity.numpy().copy() if "intensity" in fields else None,
+        }
         frame = Frame(
-            time=state.time, tip=tip, twist=twist, surface_positions=x[surface_nodes].astype(np.float32),
+            time=state.time,
+            tip=tip,
+            twist=twist,
+            surface_positions=x[surface_nodes].astype(np.float32),
             surface_trans_fraction=trans[surface_nodes].astype(np.float32),
-            light_on=np.array([l.is_on(state.time) for l in setup.lights], dtype=np.int8), positions=x,
-            trans_fraction=trans, fields={n: values[n] for n in fields},
-            shape_history=simulation.shape_history.snapshot() if writer is not None and simulation.shape_history else None,
+            light_on=np.array([l.is_on(state.time) for l in setup.lights], dtype=np.int8),
+            positions=x,
+            trans_fraction=trans,
+            fields={n: values[n] for n in fields},
+            shape_history=simulation.shape_history.snapshot()
+            if writer is not None and simulation.shape_history
+            else None,
         )
         if writer is not None:
             writer.append(frame)
@@ -284,14 +332,16 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
     with guard:
         if first == 0:
             record()
-        for target in times[max(first, 1):]:
+        for target in times[max(first, 1) :]:
             while state.time < target - 1e-9 * max(target, 1.0):
                 dt = min(scene.simulation.dt, target - state.time)
                 try:
                     simulation.step(state, dt)
                 except StepFailed as err:
-                    raise StepFailed(f"{scene.simulation.name}: step {steps + 1}: {err}; the {len(recorded['time'])} "
-                                     f"frames written so far are kept") from err
+                    raise StepFailed(
+                        f"{scene.simulation.name}: step {steps + 1}: {err}; the {len(recorded['time'])} "
+                        f"frames written so far are kept"
+                    ) from err
                 steps += 1
                 if bar is not None:
                     bar.update(state.time, time.perf_counter() - guard.start)
@@ -303,10 +353,19 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
         files["h5"] = h5_path
         files.update(_derived_outputs(scene, h5_path))
     result = Result(
-        name=scene.simulation.name, time=np.array(recorded["time"]), tip=np.array(recorded["tip"]),
-        twist=np.array(recorded["twist"]), structure_names=setup.names, rest_centers=setup.rest_centers,
-        fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=setup.effects, files=files,
-        wall_time=guard.wall, complete=guard.complete, device=model.device, log=simulation.log,
+        name=scene.simulation.name,
+        time=np.array(recorded["time"]),
+        tip=np.array(recorded["tip"]),
+        twist=np.array(recorded["twist"]),
+        structure_names=setup.names,
+        rest_centers=setup.rest_centers,
+        fields={n: np.array(v) for n, v in recorded_fields.items()},
+        effects=setup.effects,
+        files=files,
+        wall_time=guard.wall,
+        complete=guard.complete,
+        device=model.device,
+        log=simulation.log,
     )
     if guard.interrupted is not None:
         raise RunInterrupted(result) from guard.interrupted
@@ -317,7 +376,9 @@ def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, pro
 def sigterm_as_interrupt():
     """Make SIGTERM (a scheduler stopping the job) end a run as cleanly as Ctrl-C does; returns
     the function that restores the default. Only the main thread can install signal handlers."""
-    install = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    install = (
+        threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    )
     if install:
         signal.signal(signal.SIGTERM, signal.default_int_handler)
 
@@ -387,8 +448,13 @@ class _Progress:
     def __init__(self, scene: Scene, end: float, start: float):
         from tqdm import tqdm
 
-        self.bar = tqdm(total=end, initial=start, unit="s sim", desc=scene.simulation.name,
-                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
+        self.bar = tqdm(
+            total=end,
+            initial=start,
+            unit="s sim",
+            desc=scene.simulation.name,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]",
+        )
 
     def update(self, t: float, wall: float) -> None:
         self.bar.update(t - self.bar.n)

@@ -72,7 +72,9 @@ class SimulationSection(_Section):
     # the surface march at 400 posts on an H100) and moves no tip by 1e-4 um: the default.
     light_cutoff: Annotated[float, Field(gt=0, le=1e-2)] = 1e-5
     # Stage temperature programme [[t (s), T (degC)], ...], piecewise linear; None: constant `temperature`.
-    temperature_schedule: list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None = None
+    temperature_schedule: (
+        list[tuple[NonNegative, Annotated[float, Field(ge=-50, le=250, allow_inf_nan=False)]]] | None
+    ) = None
 
     @model_validator(mode="after")
     def _dt_within_duration(self):
@@ -99,7 +101,7 @@ class MaterialSection(_Section):
     alpha_ratio: NonNegative = 0.175
     beta: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = 1.0
     beer_length: Positive = 5.0  # um
-    tau: Union[Annotated[float, Field(gt=0)], Literal["arrhenius"]] = 120.0  # s
+    tau: Annotated[float, Field(gt=0)] | Literal["arrhenius"] = 120.0  # s
     tau_reference: Positive = 120.0  # s, tau at 60 C for tau = "arrhenius"
 
     @field_validator("Im", "tau")
@@ -108,8 +110,6 @@ class MaterialSection(_Section):
         if isinstance(v, float) and math.isnan(v):
             raise ValueError("must be a number, not NaN")
         return v
-
-
 
 
 class DirectorAngles(_Section):
@@ -137,7 +137,7 @@ class PostTemplate(_Section):
     shape: Literal["square", "circle", "polygon"] = "square"
     size: Length = 30.0  # um, edge or diameter
     height: Length = 150.0  # um
-    director: Union[DirectorAngles, tuple[Finite, Finite, Finite]] = DirectorAngles()
+    director: DirectorAngles | tuple[Finite, Finite, Finite] = DirectorAngles()
     sides: Annotated[int, Field(ge=0, le=64)] = 0
 
     @model_validator(mode="after")
@@ -181,11 +181,15 @@ class PostOverride(_Section):
     shape: Literal["square", "circle", "polygon"] | None = None
     size: Length | None = None  # um
     height: Length | None = None  # um
-    director: Union[DirectorAngles, tuple[Finite, Finite, Finite]] | None = None
+    director: DirectorAngles | tuple[Finite, Finite, Finite] | None = None
     sides: Annotated[int, Field(ge=0, le=64)] | None = None
 
     def changes(self) -> dict:
-        return {k: getattr(self, k) for k in ("shape", "size", "height", "director", "sides") if getattr(self, k) is not None}
+        return {
+            k: getattr(self, k)
+            for k in ("shape", "size", "height", "director", "sides")
+            if getattr(self, k) is not None
+        }
 
 
 # Keys of an array that belong to some layouts only, and the layouts needing them.
@@ -222,7 +226,7 @@ class ArraySection(_Section):
     rows: Count | None = None  # square
     cols: Count | None = None  # square
     rings: Annotated[int, Field(ge=0, le=1000)] | None = None  # radial, rings around the centre
-    per_ring: Union[Count, list[Count]] | None = None  # radial: posts on each ring
+    per_ring: Count | list[Count] | None = None  # radial: posts on each ring
     arc_spacing: Length | None = None  # um, radial: post spacing along each ring (default spacing)
     center_post: bool = True  # radial: a post at the centre
     spacing_end: Length | None = None  # um, gradient: last gap
@@ -244,9 +248,13 @@ class ArraySection(_Section):
         stray = [k for k in sorted(specific - set(required) - set(optional)) if getattr(self, k) != defaults[k]]
         if stray:
             users = [name for name in _LAYOUT_REQUIRED if stray[0] in _LAYOUT_REQUIRED[name] + _LAYOUT_OPTIONAL[name]]
-            raise ValueError(f"{stray[0]} is only for layout = {' or '.join(map(repr, users))} (this array's layout is {self.layout!r})")
+            raise ValueError(
+                f"{stray[0]} is only for layout = {' or '.join(map(repr, users))} (this array's layout is {self.layout!r})"
+            )
         if self.layout == "custom" and (self.centers is None) == (self.file is None):
-            raise ValueError("layout = 'custom' needs exactly one of centers (a list of [x, y] um) or file (a CSV of x, y um)")
+            raise ValueError(
+                "layout = 'custom' needs exactly one of centers (a list of [x, y] um) or file (a CSV of x, y um)"
+            )
         if self.layout == "gradient" and self.count < 2:
             raise ValueError("layout = 'gradient' needs count >= 2")
         if self.layout == "radial" and self.per_ring is not None and self.arc_spacing is not None:
@@ -271,20 +279,37 @@ class ArraySection(_Section):
         """Every lattice site before the defects are removed (a :class:`Layout`)."""
         from lcewarp.geometry.arrays import make_layout
 
-        keys = ("center", "spacing", "count", "angle", "rows", "cols", "rings", "per_ring", "arc_spacing",
-                "center_post", "spacing_end", "centers", "file")
+        keys = (
+            "center",
+            "spacing",
+            "count",
+            "angle",
+            "rows",
+            "cols",
+            "rings",
+            "per_ring",
+            "arc_spacing",
+            "center_post",
+            "spacing_end",
+            "centers",
+            "file",
+        )
         return make_layout(self.layout, **{k: getattr(self, k) for k in keys})
 
     def expand_layout(self):
         """(Layout of the posts present, per-post parameter dicts), in lattice order."""
         from lcewarp.geometry.arrays import expand_array
 
-        return expand_array(self.layout_sites(), self.missing, self.post.model_dump(), [(o.index, o.changes()) for o in self.overrides])
+        return expand_array(
+            self.layout_sites(), self.missing, self.post.model_dump(), [(o.index, o.changes()) for o in self.overrides]
+        )
 
     def expand(self):
         """(Layout, list of :class:`PostSection`): one post per site present, in lattice order."""
         layout, params = self.expand_layout()
-        posts = [PostSection(center=(float(x), float(y)), voxel=self.voxel, **p) for (x, y), p in zip(layout.centers, params)]
+        posts = [
+            PostSection(center=(float(x), float(y)), voxel=self.voxel, **p) for (x, y), p in zip(layout.centers, params)
+        ]
         return layout, posts
 
     def post_names(self, k: int) -> list[str]:
@@ -306,13 +331,15 @@ class JointedSection(_Section):
     arm_length: Length = 200.0  # um, joint to free end (palm: the fronds)
     width: Length = 60.0  # um, of every arm
     thickness: Length = 70.0  # um, along z
-    joint_angle: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] | None = None  # deg; None: the shape's default
+    joint_angle: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] | None = (
+        None  # deg; None: the shape's default
+    )
     fronds: Annotated[int, Field(ge=1, le=32)] = 5  # palm
     trunk_length: Length | None = None  # um, palm (default arm_length)
     center: tuple[Finite, Finite] = (0.0, 0.0)  # um, lab position of the joint
     rotation: Finite = 0.0  # deg, of the structure frame about +z
-    director: Union[DirectorAngles, tuple[Finite, Finite, Finite]] = DirectorAngles()  # structure frame
-    anchor: Union[str, tuple[Finite, Finite], tuple[Finite, Finite, Finite]] = "centre"  # or (u, v[, w]) um
+    director: DirectorAngles | tuple[Finite, Finite, Finite] = DirectorAngles()  # structure frame
+    anchor: str | tuple[Finite, Finite] | tuple[Finite, Finite, Finite] = "centre"  # or (u, v[, w]) um
     anchor_arm: Annotated[int, Field(ge=0, le=32)] = 0  # arm index for anchor = "arm_end"
     anchor_radius: Length | None = None  # um; default width / 2
     voxel: Voxel | None = None  # um; default simulation.voxel
@@ -322,7 +349,9 @@ class JointedSection(_Section):
         from lcewarp.geometry.jointed import ANCHORS
 
         if isinstance(self.anchor, str) and self.anchor not in (*ANCHORS, "center"):
-            raise ValueError(f"anchor = {self.anchor!r}: use one of {', '.join(map(repr, ANCHORS))} or coordinates [u, v] / [u, v, w] um")
+            raise ValueError(
+                f"anchor = {self.anchor!r}: use one of {', '.join(map(repr, ANCHORS))} or coordinates [u, v] / [u, v, w] um"
+            )
         if self.shape != "palm" and (self.fronds != 5 or self.trunk_length is not None):
             raise ValueError("fronds and trunk_length are only for shape = 'palm'")
         if self.anchor_arm and self.anchor != "arm_end":
@@ -340,8 +369,17 @@ class JointedSection(_Section):
     def geometry(self):
         from lcewarp.geometry.jointed import JointedShape
 
-        return JointedShape(self.shape, self.arm_length, self.width, self.thickness, self.joint_angle, self.fronds,
-                            self.trunk_length, tuple(self.center), self.rotation)
+        return JointedShape(
+            self.shape,
+            self.arm_length,
+            self.width,
+            self.thickness,
+            self.joint_angle,
+            self.fronds,
+            self.trunk_length,
+            tuple(self.center),
+            self.rotation,
+        )
 
     def director_vector(self) -> np.ndarray:
         """Unit director in the structure frame."""
@@ -357,11 +395,13 @@ class MeshSection(_Section):
     type: Literal["mesh"] = "mesh"
     name: str | None = None
     file: str = Field(min_length=1)
-    scale: Union[Annotated[float, Field(gt=0, allow_inf_nan=False)], tuple[Positive, Positive, Positive]] = 1.0  # um per file unit
+    scale: Annotated[float, Field(gt=0, allow_inf_nan=False)] | tuple[Positive, Positive, Positive] = (
+        1.0  # um per file unit
+    )
     rotate: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)  # deg about x, then y, then z
     center: tuple[Finite, Finite] = (0.0, 0.0)  # um
     placement: Literal["base", "file"] = "base"  # base: bbox bottom centre at (center, z = 0)
-    director: Union[DirectorAngles, tuple[Finite, Finite, Finite]] = DirectorAngles()  # lab frame
+    director: DirectorAngles | tuple[Finite, Finite, Finite] = DirectorAngles()  # lab frame
     clamp: Literal["base", "anchor"] = "base"
     anchor: tuple[Finite, Finite, Finite] | None = None  # um, lab frame (clamp = "anchor")
     anchor_radius: Length | None = None  # um (clamp = "anchor")
@@ -423,7 +463,7 @@ class OutputSection(_Section):
     plots: bool = True
 
 
-StructureSection = Annotated[Union[PostSection, ArraySection, JointedSection, MeshSection], Field(discriminator="type")]
+StructureSection = Annotated[PostSection | ArraySection | JointedSection | MeshSection, Field(discriminator="type")]
 
 
 class Scene(_Section):
@@ -492,19 +532,25 @@ def _structure_geometry(k: int, s, voxel: float) -> tuple[list[str], list[_Footp
         labels = [where]
         if s.type == "array":
             layout, posts = s.expand()
-            labels = [f"{where} post {i}" + (f" (row {r}, col {c})" if layout.kind == "square" else "")
-                      for i, (r, c) in zip(layout.index, layout.labels)]
+            labels = [
+                f"{where} post {i}" + (f" (row {r}, col {c})" if layout.kind == "square" else "")
+                for i, (r, c) in zip(layout.index, layout.labels)
+            ]
         for size in sorted({p.size for p in posts}):
             if voxel > size:
                 problems.append(f"{where}.voxel: {voxel} um is larger than the post size {size} um")
         for height in sorted({p.height for p in posts}):
             if voxel > height:
                 problems.append(f"{where}.voxel: {voxel} um is larger than the post height {height} um")
-        return problems, [_Footprint(lab, _box(p.center, p.size), p.contains, tuple(p.center)) for lab, p in zip(labels, posts)]
+        return problems, [
+            _Footprint(lab, _box(p.center, p.size), p.contains, tuple(p.center)) for lab, p in zip(labels, posts)
+        ]
     if s.type == "jointed":
         for key in ("width", "thickness", "arm_length") + (("trunk_length",) if s.trunk_length is not None else ()):
             if voxel > getattr(s, key):
-                problems.append(f"{where}.voxel: {voxel} um is larger than the {key.replace('_', ' ')} {getattr(s, key)} um")
+                problems.append(
+                    f"{where}.voxel: {voxel} um is larger than the {key.replace('_', ' ')} {getattr(s, key)} um"
+                )
         if problems:
             return problems, []
         shape = s.geometry()
@@ -513,7 +559,9 @@ def _structure_geometry(k: int, s, voxel: float) -> tuple[list[str], list[_Footp
             point = shape.anchor_point(s.anchor, voxel, s.anchor_arm)
         except ValueError as err:
             return [f"{where}: {err}"], []
-        problem = hold_problem(cells, origin, voxel, "anchor", point, s.anchor_radius if s.anchor_radius is not None else s.width / 2)
+        problem = hold_problem(
+            cells, origin, voxel, "anchor", point, s.anchor_radius if s.anchor_radius is not None else s.width / 2
+        )
         if problem:
             problems.append(f"{where}.anchor: {problem}")
         return problems, [_Footprint(where, tuple(shape.bbox()), shape.contains, tuple(s.center))]
@@ -527,7 +575,12 @@ def _structure_geometry(k: int, s, voxel: float) -> tuple[list[str], list[_Footp
         problems.append(f"{where}.{'anchor' if s.clamp == 'anchor' else 'clamp'}: {problem}")
     columns = cells.any(axis=2)
     ii, jj = np.nonzero(columns.any(axis=1))[0], np.nonzero(columns.any(axis=0))[0]
-    box = (origin[0] + ii[0] * voxel, origin[0] + (ii[-1] + 1) * voxel, origin[1] + jj[0] * voxel, origin[1] + (jj[-1] + 1) * voxel)
+    box = (
+        origin[0] + ii[0] * voxel,
+        origin[0] + (ii[-1] + 1) * voxel,
+        origin[1] + jj[0] * voxel,
+        origin[1] + (jj[-1] + 1) * voxel,
+    )
 
     def contains(x, y):
         i = np.floor((np.asarray(x) - origin[0]) / voxel).astype(np.int64)
@@ -558,8 +611,10 @@ def _overlaps(footprints: list[_Footprint], shown: int = 10) -> list[str]:
         y0, y1 = max(a.box[2], b.box[2]), min(a.box[3], b.box[3])
         x, y = np.meshgrid(x0 + g * (x1 - x0), y0 + g * (y1 - y0))
         if np.any(a.contains(x, y) & b.contains(x, y)):
-            found.append(f"{a.label} and {b.label} overlap (centres {[round(float(v), 6) for v in a.center]} and "
-                         f"{[round(float(v), 6) for v in b.center]} um)")
+            found.append(
+                f"{a.label} and {b.label} overlap (centres {[round(float(v), 6) for v in a.center]} and "
+                f"{[round(float(v), 6) for v in b.center]} um)"
+            )
     if len(found) > shown:
         found = found[:shown] + [f"... and {len(found) - shown} more overlapping pairs"]
     return found

@@ -112,7 +112,13 @@ class ShapeHistory:
         if not t0 < t1 < t:
             return None
         ratio = min((t - t1) / (t1 - t0), self.MAX_RATIO)
-        wp.launch(extrapolate_to, dim=self.model.node_count, inputs=[x0, x1, ratio], outputs=[self.guess], device=self.model.device)
+        wp.launch(
+            extrapolate_to,
+            dim=self.model.node_count,
+            inputs=[x0, x1, ratio],
+            outputs=[self.guess],
+            device=self.model.device,
+        )
         return self.guess
 
     def snapshot(self):
@@ -191,9 +197,15 @@ class Simulation:
         self.check_jacobian = check_jacobian
         self._previous_dt = None  # dt of the last lit split step (for the step-error estimate)
         self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
-        self.light = LightTransport(model, lights, photobleaching=photobleaching, inter_shadowing=inter_shadowing,
-                                    self_shadowing=self_shadowing, transport=light_transport,
-                                    max_optical_depth=math.log(1.0 / light_cutoff))
+        self.light = LightTransport(
+            model,
+            lights,
+            photobleaching=photobleaching,
+            inter_shadowing=inter_shadowing,
+            self_shadowing=self_shadowing,
+            transport=light_transport,
+            max_optical_depth=math.log(1.0 / light_cutoff),
+        )
         self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
         self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
         self.shape_history = ShapeHistory(model) if mechanics else None
@@ -303,8 +315,12 @@ class Simulation:
 
     def _advance_chemistry(self, state, intensity, dt: float, t: float, source=None) -> None:
         self.chemistry.relaxation_rate = 0.0 if math.isinf(tau := self._relaxation_time(t)) else 1.0 / tau
-        self.chemistry.advance(source if source is not None else state.trans_fraction, intensity, dt,
-                               out=state.trans_fraction if source is not None else None)
+        self.chemistry.advance(
+            source if source is not None else state.trans_fraction,
+            intensity,
+            dt,
+            out=state.trans_fraction if source is not None else None,
+        )
         self.log.chemistry_steps += 1
         self.light.invalidate()
         self._shape_current = self.solver is None
@@ -315,10 +331,19 @@ class Simulation:
         if self._previous_dt is None:
             return
         self._step_error.zero_()
-        wp.launch(split_error_estimate, dim=self.model.node_count,
-                  inputs=[state.trans_fraction, state.intensity, self._intensity_previous,
-                          self.chemistry.excitation_per_intensity, self._previous_dt],
-                  outputs=[self._step_error], device=self.model.device)
+        wp.launch(
+            split_error_estimate,
+            dim=self.model.node_count,
+            inputs=[
+                state.trans_fraction,
+                state.intensity,
+                self._intensity_previous,
+                self.chemistry.excitation_per_intensity,
+                self._previous_dt,
+            ],
+            outputs=[self._step_error],
+            device=self.model.device,
+        )
         estimate = float(self._step_error.numpy()[0])
         self.log.max_step_error = max(self.log.max_step_error, estimate)
         if estimate > STEP_ERROR_WARNING:
@@ -376,8 +401,13 @@ class Simulation:
         self.light.invalidate()
         self.light.update(state, t_mid)
         self.log.light_updates += 1
-        wp.launch(average_fields, dim=self.model.node_count, inputs=[self._intensity_start, state.intensity],
-                  outputs=[state.intensity], device=self.model.device)
+        wp.launch(
+            average_fields,
+            dim=self.model.node_count,
+            inputs=[self._intensity_start, state.intensity],
+            outputs=[state.intensity],
+            device=self.model.device,
+        )
         self._advance_chemistry(state, state.intensity, dt, t_mid, source=self._trans_start)
         self._equilibrate(state, state.time + dt)
         self.light.invalidate()

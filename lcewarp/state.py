@@ -17,10 +17,16 @@ class State:
     def __init__(self, model, positions=None, trans_fraction=None):
         n = model.node_count
         with wp.ScopedDevice(model.device):
-            self.positions = wp.clone(model.rest_positions) if positions is None else wp.array(
-                np.asarray(positions, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d
+            self.positions = (
+                wp.clone(model.rest_positions)
+                if positions is None
+                else wp.array(np.asarray(positions, dtype=np.float64).reshape(n, 3), dtype=wp.vec3d)
             )
-            tf = np.ones(n) if trans_fraction is None else np.broadcast_to(np.asarray(trans_fraction, dtype=np.float64), (n,))
+            tf = (
+                np.ones(n)
+                if trans_fraction is None
+                else np.broadcast_to(np.asarray(trans_fraction, dtype=np.float64), (n,))
+            )
             self.trans_fraction = wp.array(np.ascontiguousarray(tf), dtype=wp.float64)
             self.intensity = wp.zeros(n, dtype=wp.float64)
         self.time = 0.0

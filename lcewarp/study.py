@@ -74,7 +74,9 @@ def ladders(scene: Scene) -> dict[str, list]:
 
 def _override(knob: str, value, scene: Scene) -> list[str]:
     if knob == "voxel":
-        return [f"simulation.voxel={value}"] + [f"structures.{k}.voxel={value}" for k, s in enumerate(scene.structures) if getattr(s, "voxel", None)]
+        return [f"simulation.voxel={value}"] + [
+            f"structures.{k}.voxel={value}" for k, s in enumerate(scene.structures) if getattr(s, "voxel", None)
+        ]
     if knob == "dt":
         frame = max(scene.output.frame_every, value)
         return [f"simulation.dt={value}", f"output.frame_every={frame}"]
@@ -104,7 +106,9 @@ def trajectory_error(time_a, tip_a, twist_a, time_ref, tip_ref, twist_ref) -> di
     }
 
 
-def run_study(scene_path, knobs=KNOBS, device=None, out_dir="results", base_overrides=None, progress=True) -> list[StudyRun]:
+def run_study(
+    scene_path, knobs=KNOBS, device=None, out_dir="results", base_overrides=None, progress=True
+) -> list[StudyRun]:
     """Run every ladder and return the runs with their errors; writes the CSV and the plot."""
     import lcewarp
 
@@ -137,7 +141,11 @@ def run_study(scene_path, knobs=KNOBS, device=None, out_dir="results", base_over
             except Exception as err:  # a tier that does not apply (e.g. analytic for an array), a failed run
                 r.failed = f"{type(err).__name__}: {err}".splitlines()[0][:200]
             if progress:
-                print(f"  {r.knob:9s} {str(r.value):20s} " + (f"{r.wall_time:8.2f} s" if not r.failed else f"skipped: {r.failed}"), flush=True)
+                print(
+                    f"  {r.knob:9s} {str(r.value):20s} "
+                    + (f"{r.wall_time:8.2f} s" if not r.failed else f"skipped: {r.failed}"),
+                    flush=True,
+                )
     except KeyboardInterrupt:  # keep what ran: the table and plot of the finished runs
         for r in plan:
             if r.time is None and not r.failed:
@@ -166,8 +174,9 @@ def _warm_up(scene: Scene, scene_path, overrides: list, device, warmed: set) -> 
         return
     warmed.add(key)
     steps = [f"simulation.duration={2 * sim.dt}", f"output.frame_every={sim.dt}"]
-    coarse = [f"simulation.voxel={2 * sim.voxel}"] + [f"structures.{k}.voxel={2 * st.voxel}" for k, st in enumerate(scene.structures)
-                                                      if getattr(st, "voxel", None)]
+    coarse = [f"simulation.voxel={2 * sim.voxel}"] + [
+        f"structures.{k}.voxel={2 * st.voxel}" for k, st in enumerate(scene.structures) if getattr(st, "voxel", None)
+    ]
     for extra in (coarse, []):  # the coarse voxel may not fit a small structure: then the setting itself
         try:
             lcewarp.run(load_scene(scene_path, overrides + steps + extra), device=device, write_files=False)
@@ -200,19 +209,38 @@ def _write_outputs(plan, scene, out: Path, device) -> None:
         for i, r in enumerate([r for r in plan if r.knob == knob]):
             e = r.error or {}
             k = runs.index(r) if r in runs else -1
-            rows.append({
-                "knob": knob, "value": r.value, "wall_s": round(r.wall_time, 3),
-                **{key: (round(e[key], 4) if key in e else "") for key in ("tip_max_um", "tip_rms_um", "twist_max_deg", "t_max_displacement_s", "final_um")},
-                "order": (round(orders[k], 2) if 0 <= k < len(orders) and not math.isnan(orders[k]) else ""),
-                "device": dev, "status": r.failed or ("reference" if r is (runs[-1] if runs else None) else "ok"),
-            })
+            rows.append(
+                {
+                    "knob": knob,
+                    "value": r.value,
+                    "wall_s": round(r.wall_time, 3),
+                    **{
+                        key: (round(e[key], 4) if key in e else "")
+                        for key in ("tip_max_um", "tip_rms_um", "twist_max_deg", "t_max_displacement_s", "final_um")
+                    },
+                    "order": (round(orders[k], 2) if 0 <= k < len(orders) and not math.isnan(orders[k]) else ""),
+                    "device": dev,
+                    "status": r.failed or ("reference" if r is (runs[-1] if runs else None) else "ok"),
+                }
+            )
     path = out / f"{name}_study.csv"
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
     print(f"\nstudy of {name} on {dev} ({path})")
-    keys = ["knob", "value", "wall_s", "tip_max_um", "tip_rms_um", "twist_max_deg", "t_max_displacement_s", "final_um", "order", "status"]
+    keys = [
+        "knob",
+        "value",
+        "wall_s",
+        "tip_max_um",
+        "tip_rms_um",
+        "twist_max_deg",
+        "t_max_displacement_s",
+        "final_um",
+        "order",
+        "status",
+    ]
     print(" | ".join(keys))
     for row in rows:
         print(" | ".join(str(row[k]) for k in keys))
@@ -241,7 +269,13 @@ def _pareto_plot(plan, path: Path, title: str) -> None:
     markers = dict(zip(list(KNOBS) + ["combined"], "osD^vPX*"))
     for knob in dict.fromkeys(r.knob for r in runs):
         rs = [r for r in runs if r.knob == knob]
-        ax.loglog([r.wall_time for r in rs], [r.error["tip_max_um"] for r in rs], marker=markers.get(knob, "o"), ls="-", label=knob)
+        ax.loglog(
+            [r.wall_time for r in rs],
+            [r.error["tip_max_um"] for r in rs],
+            marker=markers.get(knob, "o"),
+            ls="-",
+            label=knob,
+        )
         for r in rs:
             ax.annotate(str(r.value), (r.wall_time, r.error["tip_max_um"]), fontsize=6, alpha=0.7)
     pts = [(r.wall_time, r.error["tip_max_um"]) for r in runs]

@@ -140,7 +140,9 @@ class SweepSection(_Section):
             lengths = {k: len(v) for k, v in self.parameters.items()}
             if len(set(lengths.values())) > 1:
                 shown = ", ".join(f"{k}: {n}" for k, n in lengths.items())
-                raise ValueError(f"mode = 'list' takes value k of every key for run k: the lists need one length (have {shown})")
+                raise ValueError(
+                    f"mode = 'list' takes value k of every key for run k: the lists need one length (have {shown})"
+                )
         both = sorted({i.split("=", 1)[0].strip() for i in self.fixed} & set(self.parameters))
         if both:
             raise ValueError(f"{', '.join(both)} is both fixed and swept")
@@ -148,7 +150,9 @@ class SweepSection(_Section):
             known = {"sweep", "index", *self.parameters}
             for p in _PLACEHOLDER.findall(self.name_template):
                 if p not in known:
-                    raise ValueError(f"name_template: unknown placeholder {{{p}}} (use {{sweep}}, {{index}} or a swept key)")
+                    raise ValueError(
+                        f"name_template: unknown placeholder {{{p}}} (use {{sweep}}, {{index}} or a swept key)"
+                    )
         return self
 
 
@@ -281,8 +285,10 @@ def load_sweep(path: str | Path, out_dir: str | Path | None = None) -> Sweep:
         raise SweepError(_format_errors(err, str(path))) from None
     scene_path = (path.parent / spec.scene).resolve()
     if not scene_path.is_file():
-        raise SweepError(f"invalid sweep file {path}:\n  scene = {spec.scene!r}: {scene_path} does not exist "
-                         "(the path is relative to the sweep file)")
+        raise SweepError(
+            f"invalid sweep file {path}:\n  scene = {spec.scene!r}: {scene_path} does not exist "
+            "(the path is relative to the sweep file)"
+        )
     try:
         scene_data = tomllib.loads(scene_path.read_text())
     except tomllib.TOMLDecodeError as err:
@@ -308,11 +314,15 @@ def load_sweep(path: str | Path, out_dir: str | Path | None = None) -> Sweep:
         if not run.name:
             problems.append(f"  run {run.index} ({run.label()}): name_template gives an empty name")
         elif len(run.name) > MAX_NAME:
-            problems.append(f"  run {run.index} ({run.label()}): the name has {len(run.name)} characters (at most {MAX_NAME}); "
-                            "set a shorter sweep.name_template")
+            problems.append(
+                f"  run {run.index} ({run.label()}): the name has {len(run.name)} characters (at most {MAX_NAME}); "
+                "set a shorter sweep.name_template"
+            )
         elif run.name in seen:
-            problems.append(f"  runs {seen[run.name].index} and {run.index} are both named {run.name!r} "
-                            f"({seen[run.name].label()} / {run.label()}); add the distinguishing keys to sweep.name_template")
+            problems.append(
+                f"  runs {seen[run.name].index} and {run.index} are both named {run.name!r} "
+                f"({seen[run.name].label()} / {run.label()}); add the distinguishing keys to sweep.name_template"
+            )
         seen.setdefault(run.name, run)
     if problems:
         raise SweepError(f"invalid sweep file {path}:\n" + "\n".join(problems))
@@ -324,7 +334,9 @@ def load_sweep(path: str | Path, out_dir: str | Path | None = None) -> Sweep:
         except SceneError as err:
             problems.append(f"  run {run.name} ({run.label()}): {err}".replace("\n", "\n    "))
     if problems:
-        raise SweepError(f"sweep {path}: {len(problems)} of {len(runs)} run(s) have an invalid scene:\n" + "\n".join(problems))
+        raise SweepError(
+            f"sweep {path}: {len(problems)} of {len(runs)} run(s) have an invalid scene:\n" + "\n".join(problems)
+        )
     return Sweep(path.resolve(), name, scene_path, scene_data, spec.sweep.mode, keys, runs, out, texts)
 
 
@@ -415,13 +427,15 @@ def run_scalars(traj: dict) -> list[dict]:
         finite = np.isfinite(magnitude)  # frames where a structure was lost are NaN
         k = int(np.argmax(np.where(finite, magnitude, -np.inf))) if finite.any() else None
         abs_twist = np.abs(twist[:, p])
-        out.append({
-            "structure": name,
-            "max_tip_um": float(magnitude[k]) if k is not None else math.nan,
-            "max_tip_time_s": float(time[k]) if k is not None else math.nan,
-            "final_tip_um": tip[-1, p].tolist() if len(time) else [math.nan] * 3,
-            "max_twist_deg": float(np.nanmax(abs_twist)) if np.isfinite(abs_twist).any() else math.nan,
-        })
+        out.append(
+            {
+                "structure": name,
+                "max_tip_um": float(magnitude[k]) if k is not None else math.nan,
+                "max_tip_time_s": float(time[k]) if k is not None else math.nan,
+                "final_tip_um": tip[-1, p].tolist() if len(time) else [math.nan] * 3,
+                "max_twist_deg": float(np.nanmax(abs_twist)) if np.isfinite(abs_twist).any() else math.nan,
+            }
+        )
     return out
 
 
@@ -466,7 +480,14 @@ def run_task(scene_data: dict, overrides: list, out_dir: str, device: str) -> di
         elif state == "unusable":
             h5.unlink()
         if ran:
-            lcewarp.run(scene_data, overrides=overrides, device=worker_device(device), out_dir=out, write_files=True, resume=state == "partial")
+            lcewarp.run(
+                scene_data,
+                overrides=overrides,
+                device=worker_device(device),
+                out_dir=out,
+                write_files=True,
+                resume=state == "partial",
+            )
         report = read_trajectory(h5)
         if not report["complete"]:
             raise RuntimeError(f"{h5}: the run ended without completing")
@@ -525,7 +546,9 @@ def plan_workers(device: str, workers: int | None, pending: int) -> tuple[str, l
         raise SweepError("--device cuda: no CUDA device found; use --device cpu or auto")
     if gpus:
         if workers is not None and workers > len(gpus):
-            raise SweepError(f"--workers {workers}: this machine has {len(gpus)} GPU(s) and a sweep runs one worker per GPU")
+            raise SweepError(
+                f"--workers {workers}: this machine has {len(gpus)} GPU(s) and a sweep runs one worker per GPU"
+            )
         n = min(workers or len(gpus), max(pending, 1))
         return "cuda", gpus[:n]
     n = min(workers or os.cpu_count() or 1, max(pending, 1))
@@ -543,14 +566,25 @@ def local_cluster(kind: str, slots: list, dashboard_address: str | None = ":8787
         # CUDA context once Warp starts. They share the cores: each runs its CPU kernels on
         # cores / workers threads.
         threads = max(1, cpu_cores() // max(len(slots), 1))
-        return LocalCluster(n_workers=len(slots), threads_per_worker=1, processes=True, name="lcewarp-sweep",
-                            dashboard_address=dashboard_address,
-                            env={"CUDA_VISIBLE_DEVICES": "", CPU_THREADS_ENV: str(threads)})
+        return LocalCluster(
+            n_workers=len(slots),
+            threads_per_worker=1,
+            processes=True,
+            name="lcewarp-sweep",
+            dashboard_address=dashboard_address,
+            env={"CUDA_VISIBLE_DEVICES": "", CPU_THREADS_ENV: str(threads)},
+        )
     workers = {
-        f"gpu-{gpu}": {"cls": Nanny, "options": {"nthreads": 1, "env": {"CUDA_VISIBLE_DEVICES": gpu, DEVICE_ENV: "cuda:0"}}}
+        f"gpu-{gpu}": {
+            "cls": Nanny,
+            "options": {"nthreads": 1, "env": {"CUDA_VISIBLE_DEVICES": gpu, DEVICE_ENV: "cuda:0"}},
+        }
         for gpu in slots
     }
-    scheduler = {"cls": Scheduler, "options": {"dashboard": dashboard_address is not None, "dashboard_address": dashboard_address}}
+    scheduler = {
+        "cls": Scheduler,
+        "options": {"dashboard": dashboard_address is not None, "dashboard_address": dashboard_address},
+    }
     return SpecCluster(workers=workers, scheduler=scheduler, name="lcewarp-sweep")
 
 
@@ -599,9 +633,13 @@ def run_sweep(
     states = {r.name: disk_state(r.h5, sweep.scene_texts[r.name]) for r in sweep.runs}
     stale = [r for r in sweep.runs if states[r.name] == "stale"]
     if stale:
-        shown = "\n".join(f"  {r.h5}" for r in stale[:10]) + (f"\n  ... and {len(stale) - 10} more" if len(stale) > 10 else "")
-        raise SweepError(f"sweep {sweep.name}: {len(stale)} result file(s) under {sweep.out_dir} were written for a different scene; "
-                         f"remove them or use another output dir (--out):\n{shown}")
+        shown = "\n".join(f"  {r.h5}" for r in stale[:10]) + (
+            f"\n  ... and {len(stale) - 10} more" if len(stale) > 10 else ""
+        )
+        raise SweepError(
+            f"sweep {sweep.name}: {len(stale)} result file(s) under {sweep.out_dir} were written for a different scene; "
+            f"remove them or use another output dir (--out):\n{shown}"
+        )
 
     statuses = {r.name: "reused" for r in sweep.runs if states[r.name] == "complete"}
     reports = {r.name: read_trajectory(r.h5) for r in sweep.runs if r.name in statuses}
@@ -622,8 +660,10 @@ def run_sweep(
                     kind, slots = plan_workers(device, workers, len(pending))
                     cluster = local_cluster(kind, slots)
                     client = own_client = Client(cluster)
-                    log(f"sweep {sweep.name}: local cluster of {len(slots)} {'GPU' if kind == 'cuda' else 'CPU'} worker(s)"
-                        + (f", dashboard {client.dashboard_link}" if client.dashboard_link else ""))
+                    log(
+                        f"sweep {sweep.name}: local cluster of {len(slots)} {'GPU' if kind == 'cuda' else 'CPU'} worker(s)"
+                        + (f", dashboard {client.dashboard_link}" if client.dashboard_link else "")
+                    )
             _execute(client, sweep, pending, device, retries, progress, statuses, reports, errors, attempts)
         except KeyboardInterrupt as err:
             interrupted = err
@@ -664,11 +704,15 @@ def _execute(client, sweep, pending, device, retries, progress, statuses, report
         attempts[run.name] += 1
         # pure=False and a unique key: a resubmitted run is a new task, never a cached result.
         key = f"{run.name}-attempt{attempts[run.name]}-{uuid.uuid4().hex[:8]}"
-        fut = client.submit(run_task, sweep.scene_data, list(run.overrides), str(run.out_dir), device, key=key, pure=False, retries=0)
+        fut = client.submit(
+            run_task, sweep.scene_data, list(run.overrides), str(run.out_dir), device, key=key, pure=False, retries=0
+        )
         futures[fut] = run
         return fut
 
-    bar = tqdm(total=len(sweep.runs), initial=len(sweep.runs) - len(pending), unit="run", desc=sweep.name, disable=not progress)
+    bar = tqdm(
+        total=len(sweep.runs), initial=len(sweep.runs) - len(pending), unit="run", desc=sweep.name, disable=not progress
+    )
     try:
         done = as_completed([submit(r) for r in pending])
         for fut in done:
@@ -679,7 +723,11 @@ def _execute(client, sweep, pending, device, retries, progress, statuses, report
                 bar.update(1)
             else:
                 exc = fut.exception() if fut.status == "error" else None
-                message = f"{type(exc).__name__}: {exc}" if exc is not None else f"the task was {fut.status} (lost by the scheduler)"
+                message = (
+                    f"{type(exc).__name__}: {exc}"
+                    if exc is not None
+                    else f"the task was {fut.status} (lost by the scheduler)"
+                )
                 errors[run.name].append(message)
                 # A SceneError is a property of the run's input (e.g. a mesh too large for the
                 # device): another attempt would fail the same way.
@@ -703,7 +751,13 @@ def _execute(client, sweep, pending, device, retries, progress, statuses, report
 # Summary: CSV, HDF5 and the combined plot
 # --------------------------------------------------------------------------------------------
 
-SCALAR_UNITS = {"max_tip_um": "um", "max_tip_time_s": "s", "final_tip_um": "um", "max_twist_deg": "deg", "wall_time_s": "s"}
+SCALAR_UNITS = {
+    "max_tip_um": "um",
+    "max_tip_time_s": "s",
+    "final_tip_um": "um",
+    "max_twist_deg": "deg",
+    "wall_time_s": "s",
+}
 
 
 def summary_rows(sweep: Sweep, statuses: dict, reports: dict, errors: dict, attempts: dict) -> list[dict]:
@@ -711,12 +765,29 @@ def summary_rows(sweep: Sweep, statuses: dict, reports: dict, errors: dict, atte
     rows = []
     for run in sweep.runs:
         report = reports.get(run.name)
-        base = {"run": run.name, "index": run.index, "status": statuses.get(run.name, "failed"), "values": run.values,
-                "attempts": attempts.get(run.name, 0), "resumed": bool(report and report.get("resumed")),
-                "error": (errors.get(run.name) or [""])[-1], "h5": str(run.h5.relative_to(sweep.out_dir))}
+        base = {
+            "run": run.name,
+            "index": run.index,
+            "status": statuses.get(run.name, "failed"),
+            "values": run.values,
+            "attempts": attempts.get(run.name, 0),
+            "resumed": bool(report and report.get("resumed")),
+            "error": (errors.get(run.name) or [""])[-1],
+            "h5": str(run.h5.relative_to(sweep.out_dir)),
+        }
         if report is None:
-            rows.append({**base, "structure": "", "max_tip_um": math.nan, "max_tip_time_s": math.nan, "final_tip_um": [math.nan] * 3,
-                         "max_twist_deg": math.nan, "wall_time_s": math.nan, "device": ""})
+            rows.append(
+                {
+                    **base,
+                    "structure": "",
+                    "max_tip_um": math.nan,
+                    "max_tip_time_s": math.nan,
+                    "final_tip_um": [math.nan] * 3,
+                    "max_twist_deg": math.nan,
+                    "wall_time_s": math.nan,
+                    "device": "",
+                }
+            )
             continue
         for scalars in run_scalars(report):
             rows.append({**base, **scalars, "wall_time_s": report["wall_time"], "device": report["device"]})
@@ -740,21 +811,58 @@ def write_summary(sweep: Sweep, rows: list[dict], reports: dict) -> dict:
     sweep.out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = sweep.out_dir / f"{sweep.name}_summary.csv"
     h5_path = sweep.out_dir / f"{sweep.name}_summary.h5"
-    header = ["run", "status", *sweep.keys, "structure", "max_tip_um", "max_tip_time_s", "final_tip_x_um", "final_tip_y_um",
-              "final_tip_z_um", "max_twist_deg", "wall_time_s", "attempts", "resumed", "device", "h5", "error"]
+    header = [
+        "run",
+        "status",
+        *sweep.keys,
+        "structure",
+        "max_tip_um",
+        "max_tip_time_s",
+        "final_tip_x_um",
+        "final_tip_y_um",
+        "final_tip_z_um",
+        "max_twist_deg",
+        "wall_time_s",
+        "attempts",
+        "resumed",
+        "device",
+        "h5",
+        "error",
+    ]
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
         for r in rows:
-            w.writerow([r["run"], r["status"], *(_param_text(r["values"][k]) for k in sweep.keys), r["structure"],
-                        *(f"{r[c]:.9g}" for c in ("max_tip_um", "max_tip_time_s")), *(f"{x:.9g}" for x in r["final_tip_um"]),
-                        f"{r['max_twist_deg']:.9g}", f"{r['wall_time_s']:.6g}", r["attempts"], int(r["resumed"]), r["device"], r["h5"],
-                        r["error"]])
+            w.writerow(
+                [
+                    r["run"],
+                    r["status"],
+                    *(_param_text(r["values"][k]) for k in sweep.keys),
+                    r["structure"],
+                    *(f"{r[c]:.9g}" for c in ("max_tip_um", "max_tip_time_s")),
+                    *(f"{x:.9g}" for x in r["final_tip_um"]),
+                    f"{r['max_twist_deg']:.9g}",
+                    f"{r['wall_time_s']:.6g}",
+                    r["attempts"],
+                    int(r["resumed"]),
+                    r["device"],
+                    r["h5"],
+                    r["error"],
+                ]
+            )
 
     text = h5py.string_dtype()
     with h5py.File(h5_path, "w") as f:
-        f.attrs.update({"format": "lcewarp-sweep-summary", "sweep": sweep.name, "sweep_file": str(sweep.path),
-                        "scene_file": str(sweep.scene_path), "mode": sweep.mode, "parameters": json.dumps(sweep.keys)})
+        f.attrs.update(
+            {
+                "format": "lcewarp-sweep-summary",
+                "sweep": sweep.name,
+                "sweep_file": str(sweep.path),
+                "scene_file": str(sweep.scene_path),
+                "mode": sweep.mode,
+                "parameters": json.dumps(sweep.keys),
+            }
+        )
         for c in ("run", "status", "structure", "device", "h5", "error"):
             f[c] = np.array([r[c] for r in rows], dtype=text)
         f["index"] = np.array([r["index"] for r in rows], dtype=np.int32)
@@ -767,7 +875,11 @@ def write_summary(sweep: Sweep, rows: list[dict], reports: dict) -> dict:
         for k in sweep.keys:
             values = [r["values"][k] for r in rows]
             numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
-            g[k] = np.array(values, dtype=np.float64) if numeric else np.array([_param_text(v) for v in values], dtype=text)
+            g[k] = (
+                np.array(values, dtype=np.float64)
+                if numeric
+                else np.array([_param_text(v) for v in values], dtype=text)
+            )
         t = f.create_group("trajectories")
         for run in sweep.runs:
             report = reports.get(run.name)
@@ -782,9 +894,25 @@ def write_summary(sweep: Sweep, rows: list[dict], reports: dict) -> dict:
 
 
 # Units of scene fields by their last key part, for plot labels (lcewarp/scene.py).
-KEY_UNITS = {"intensity": "mW/cm^2", "theta": "deg", "phi": "deg", "half_angle": "deg", "temperature": "degC",
-             "size": "um", "height": "um", "voxel": "um", "center": "um", "beer_length": "um", "duration": "s",
-             "dt": "s", "tau": "s", "tau_reference": "s", "frame_every": "s", "kappa": "MPa", "mu": "MPa"}
+KEY_UNITS = {
+    "intensity": "mW/cm^2",
+    "theta": "deg",
+    "phi": "deg",
+    "half_angle": "deg",
+    "temperature": "degC",
+    "size": "um",
+    "height": "um",
+    "voxel": "um",
+    "center": "um",
+    "beer_length": "um",
+    "duration": "s",
+    "dt": "s",
+    "tau": "s",
+    "tau_reference": "s",
+    "frame_every": "s",
+    "kappa": "MPa",
+    "mu": "MPa",
+}
 
 
 def key_label(key: str) -> str:
@@ -832,7 +960,9 @@ def plot_sweep(summary_h5: str | Path, out_path: str | Path | None = None) -> Pa
 
     fig = Figure(figsize=(12.0, 5.0), layout="constrained")
     ax_t, ax_xy = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.4, 1.0]})
-    for values, time, tip in sorted(runs, key=lambda r: json.dumps(r[0][colour_key]) if not numeric else r[0][colour_key]):
+    for values, time, tip in sorted(
+        runs, key=lambda r: json.dumps(r[0][colour_key]) if not numeric else r[0][colour_key]
+    ):
         c = colour(values[colour_key])
         ls = styles[style_values.index(json.dumps(values[style_key])) % len(styles)] if style_key else "-"
         for p in range(tip.shape[1]):
@@ -854,10 +984,15 @@ def plot_sweep(summary_h5: str | Path, out_path: str | Path | None = None) -> Pa
 
         fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=[ax_t, ax_xy], label=key_label(colour_key), shrink=0.9)
     else:
-        handles = [Line2D([], [], color=colormaps["tab10"](k % 10), label=json.loads(s)) for k, s in enumerate(distinct)]
+        handles = [
+            Line2D([], [], color=colormaps["tab10"](k % 10), label=json.loads(s)) for k, s in enumerate(distinct)
+        ]
         ax_t.legend(handles=handles, title=key_label(colour_key), fontsize=8)
     if style_key:
-        handles = [Line2D([], [], color="0.3", ls=styles[k % len(styles)], label=_param_text(json.loads(s))) for k, s in enumerate(style_values)]
+        handles = [
+            Line2D([], [], color="0.3", ls=styles[k % len(styles)], label=_param_text(json.loads(s)))
+            for k, s in enumerate(style_values)
+        ]
         ax_xy.legend(handles=handles, title=key_label(style_key), fontsize=8)
     fig.suptitle(f"sweep {name}: {len(runs)} run(s)")
     fig.savefig(out_path, dpi=150)

@@ -37,20 +37,42 @@ def _count(minimum: int):
 def register(subparsers) -> argparse.ArgumentParser:
     """Add ``sweep`` to an ``add_subparsers()`` object; returns its parser."""
     p = subparsers.add_parser(
-        "sweep", help="run a parameter sweep (one scene, many runs) on dask.distributed",
+        "sweep",
+        help="run a parameter sweep (one scene, many runs) on dask.distributed",
         description="Expand a sweep file into runs and run them on dask.distributed: a LocalCluster on this machine "
-                    "(one worker per GPU, or CPU workers) or an existing cluster (--scheduler). Finished runs are reused "
-                    "when the sweep is run again; interrupted ones resume from their last frame.",
+        "(one worker per GPU, or CPU workers) or an existing cluster (--scheduler). Finished runs are reused "
+        "when the sweep is run again; interrupted ones resume from their last frame.",
     )
     p.add_argument("sweep", type=_existing_file, help="sweep TOML file (scene, [sweep] mode/parameters, [output] dir)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="address (tcp://host:8786) or scheduler file of an existing Dask cluster (default: a LocalCluster here)")
-    p.add_argument("--workers", type=_count(1), default=None, metavar="N",
-                   help="workers of the local cluster (default: one per GPU, or one per CPU core; never more than runs to do)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
-                   help="auto: GPUs when there are any, else the CPU (default: auto)")
-    p.add_argument("--out", default=None, metavar="DIR", help="output folder of the sweep (default: the sweep file's [output] dir)")
-    p.add_argument("--retries", type=_count(0), default=2, metavar="K", help="submit a failed run again at most K times (default: 2)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="address (tcp://host:8786) or scheduler file of an existing Dask cluster (default: a LocalCluster here)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_count(1),
+        default=None,
+        metavar="N",
+        help="workers of the local cluster (default: one per GPU, or one per CPU core; never more than runs to do)",
+    )
+    p.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda"),
+        default="auto",
+        help="auto: GPUs when there are any, else the CPU (default: auto)",
+    )
+    p.add_argument(
+        "--out", default=None, metavar="DIR", help="output folder of the sweep (default: the sweep file's [output] dir)"
+    )
+    p.add_argument(
+        "--retries",
+        type=_count(0),
+        default=2,
+        metavar="K",
+        help="submit a failed run again at most K times (default: 2)",
+    )
     p.add_argument("--dry-run", action="store_true", help="validate and list the runs and what is on disk; run nothing")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_command)
@@ -61,8 +83,16 @@ def _dry_run(sweep) -> int:
     from lcewarp.sweep import disk_state
 
     states = {r.name: disk_state(r.h5, sweep.scene_texts[r.name]) for r in sweep.runs}
-    meaning = {"absent": "to run", "complete": "done (reused)", "partial": "to resume", "unusable": "to run again", "stale": "OTHER SCENE"}
-    print(f"sweep {sweep.name}: {len(sweep.runs)} run(s) ({sweep.mode} of {', '.join(sweep.keys)}) of {sweep.scene_path}")
+    meaning = {
+        "absent": "to run",
+        "complete": "done (reused)",
+        "partial": "to resume",
+        "unusable": "to run again",
+        "stale": "OTHER SCENE",
+    }
+    print(
+        f"sweep {sweep.name}: {len(sweep.runs)} run(s) ({sweep.mode} of {', '.join(sweep.keys)}) of {sweep.scene_path}"
+    )
     print(f"  output: {sweep.out_dir}")
     width = max(len(r.name) for r in sweep.runs)
     for r in sweep.runs:
@@ -85,8 +115,14 @@ def run_command(args) -> int:
     if args.dry_run:
         return _dry_run(sweep)
     try:
-        result = run_sweep(sweep, scheduler=args.scheduler, workers=args.workers, device=args.device, retries=args.retries,
-                           progress=not args.quiet)
+        result = run_sweep(
+            sweep,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            device=args.device,
+            retries=args.retries,
+            progress=not args.quiet,
+        )
     except SweepInterrupted as stop:
         result = stop.result
         print(f"interrupted: {stop}; run the same command again to continue", file=sys.stderr)
@@ -100,8 +136,11 @@ def _report(result) -> None:
     counts = {}
     for status in result.statuses.values():
         counts[status] = counts.get(status, 0) + 1
-    print(f"sweep {result.sweep.name}: {len(result.sweep.runs)} run(s): " + ", ".join(f"{n} {s}" for s, n in counts.items())
-          + f"; {result.submitted} task(s) submitted")
+    print(
+        f"sweep {result.sweep.name}: {len(result.sweep.runs)} run(s): "
+        + ", ".join(f"{n} {s}" for s, n in counts.items())
+        + f"; {result.submitted} task(s) submitted"
+    )
     for name in result.failed:
         message = (result.errors.get(name) or ["not finished"])[-1]
         print(f"  {result.statuses[name]}: {name}: {message.splitlines()[0] if message else ''}")

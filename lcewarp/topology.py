@@ -111,7 +111,9 @@ def slot_major(row_offsets, columns, element_blocks, diag_index):
     new_index = (np.arange(len(columns)) - row_offsets[rows]) * n + rows
     slot_columns = np.tile(np.arange(n), width)
     slot_columns[new_index] = columns
-    return tuple(a.astype(np.int32) for a in (row_length, slot_columns, new_index[element_blocks], new_index[diag_index]))
+    return tuple(
+        a.astype(np.int32) for a in (row_length, slot_columns, new_index[element_blocks], new_index[diag_index])
+    )
 
 
 def stored_blocks(row_length):

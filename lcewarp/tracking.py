@@ -109,7 +109,8 @@ def lcewarp_version() -> str:
     except ImportError:
         pass
     try:
-        from importlib.metadata import PackageNotFoundError, version as dist_version
+        from importlib.metadata import PackageNotFoundError
+        from importlib.metadata import version as dist_version
 
         return dist_version("lcewarp")
     except (ImportError, PackageNotFoundError):
@@ -139,7 +140,7 @@ def _split_stack(array: np.ndarray) -> Iterator[np.ndarray]:
     if array.ndim == image_ndim:
         yield array
         return
-    yield from array.reshape((-1,) + array.shape[array.ndim - image_ndim:])
+    yield from array.reshape((-1,) + array.shape[array.ndim - image_ndim :])
 
 
 def iter_frames(source: str | Path) -> Iterator[np.ndarray]:
@@ -162,9 +163,7 @@ def iter_frames(source: str | Path) -> Iterator[np.ndarray]:
             key=_natural_key,
         )
         if not files:
-            raise TrackingInputError(
-                f"folder '{path}' holds no image files ({', '.join(IMAGE_SUFFIXES)})"
-            )
+            raise TrackingInputError(f"folder '{path}' holds no image files ({', '.join(IMAGE_SUFFIXES)})")
         for file in files:
             yield from _split_stack(iio.imread(file))
         return
@@ -341,11 +340,7 @@ def detect_posts(
 
     corrected = correct_illumination(gray, background_degree, polarity)
     noise_sigma = robust_noise_sigma(corrected)
-    smoothed = (
-        skimage_filters.gaussian(corrected, sigma=smooth_px, preserve_range=True)
-        if smooth_px > 0
-        else corrected
-    )
+    smoothed = skimage_filters.gaussian(corrected, sigma=smooth_px, preserve_range=True) if smooth_px > 0 else corrected
     otsu = skimage_filters.threshold_otsu(smoothed) if np.ptp(smoothed) > 0 else math.inf
     threshold = max(otsu, min_snr * noise_sigma)
     labels = skimage_measure.label(smoothed > threshold, connectivity=2)
@@ -433,7 +428,7 @@ def post_boundary(
         interior = own
     near_posts = ndimage.binary_dilation(own | others, skimage_morphology.disk(4))
     surroundings = ~near_posts
-    rows, cols = np.mgrid[0:patch.shape[0], 0:patch.shape[1]]
+    rows, cols = np.mgrid[0 : patch.shape[0], 0 : patch.shape[1]]
     interior_plane = _fit_plane(rows[interior], cols[interior], patch[interior])
     if surroundings.sum() >= 10:
         background_plane = _fit_plane(rows[surroundings], cols[surroundings], patch[surroundings])
@@ -643,9 +638,7 @@ def _square_frame(points_xy: np.ndarray, center_xy, theta_rad: float) -> np.ndar
     )
 
 
-def fit_square(
-    points_xy: np.ndarray, initial: SquareFit | None = None, corner_margin_px: float = 3.0
-) -> SquareFit:
+def fit_square(points_xy: np.ndarray, initial: SquareFit | None = None, corner_margin_px: float = 3.0) -> SquareFit:
     """Least-squares square through boundary points ``(N, 2)`` (px, y-up frame).
 
     Minimises the (Huber-weighted) sum of squared distances from the points to the square's
@@ -834,7 +827,11 @@ class TrackResult:
             tracked = np.flatnonzero(reasons == TRACKED)
             line = f"  post {post}: tracked in {tracked.size}/{self.n_frames} frames"
             counts = []
-            for code, label in ((MISSING, "missing"), (OUT_OF_FRAME, "at border/out of frame"), (FIT_FAILED, "fit failed")):
+            for code, label in (
+                (MISSING, "missing"),
+                (OUT_OF_FRAME, "at border/out of frame"),
+                (FIT_FAILED, "fit failed"),
+            ):
                 frames = np.flatnonzero(reasons == code)
                 if frames.size:
                     counts.append(f"{label} in {frames.size} (first at frame {frames[0]})")
@@ -1246,8 +1243,14 @@ def read_trajectory_h5(path: str | Path) -> Trajectory:
                 tip = tip[:, None, :]
             if tip.ndim != 3 or tip.shape[0] != time.shape[0] or tip.shape[2] < 2:
                 raise TrackingInputError(f"'{path}': tip must be (T, P, 3) with T = len(time), got {tip.shape}")
-            twist = np.asarray(h5["twist"], np.float64).reshape(tip.shape[:2]) if "twist" in h5 else np.full(tip.shape[:2], np.nan)
-            lost = np.asarray(h5["lost"], bool).reshape(tip.shape[:2]) if "lost" in h5 else np.zeros(tip.shape[:2], bool)
+            twist = (
+                np.asarray(h5["twist"], np.float64).reshape(tip.shape[:2])
+                if "twist" in h5
+                else np.full(tip.shape[:2], np.nan)
+            )
+            lost = (
+                np.asarray(h5["lost"], bool).reshape(tip.shape[:2]) if "lost" in h5 else np.zeros(tip.shape[:2], bool)
+            )
             source = h5.attrs.get("source", "")
             source = source.decode() if isinstance(source, bytes) else str(source)
     except OSError as err:
@@ -1294,7 +1297,9 @@ def _rms_and_overlap(sim, exp, pairs, time_scale):
     return rms, overlap
 
 
-def golden_section_minimize(function: Callable[[float], float], low: float, high: float, tolerance: float = 1e-8, max_iterations: int = 200) -> float:
+def golden_section_minimize(
+    function: Callable[[float], float], low: float, high: float, tolerance: float = 1e-8, max_iterations: int = 200
+) -> float:
     """Minimise a unimodal scalar function on [low, high] by golden-section search (no scipy needed)."""
     inverse_phi = (math.sqrt(5.0) - 1.0) / 2.0
     a, b = low, high
@@ -1450,7 +1455,9 @@ def compare_trajectories(
                 "track_post": exp_post,
                 "rms_um": float(np.sqrt(np.mean(np.sum(difference[mask] ** 2, axis=1)))) if n else math.inf,
                 "n_samples": n,
-                "twist_rms_deg": float(np.sqrt(np.mean(twist_difference[twist_ok] ** 2))) if twist_ok.any() else math.nan,
+                "twist_rms_deg": float(np.sqrt(np.mean(twist_difference[twist_ok] ** 2)))
+                if twist_ok.any()
+                else math.nan,
             }
         )
     return ComparisonResult(
@@ -1476,7 +1483,9 @@ def plot_comparison(sim: Trajectory, exp: Trajectory, result: ComparisonResult, 
         sim_time_as_exp = sim.time * k
         for axis_index, name in enumerate("xy"):
             colour = f"C{axis_index}"
-            ax_time.plot(sim_time_as_exp, sim.tip_xy[:, sim_post, axis_index], "-", color=colour, lw=1.2, label=f"sim {name}")
+            ax_time.plot(
+                sim_time_as_exp, sim.tip_xy[:, sim_post, axis_index], "-", color=colour, lw=1.2, label=f"sim {name}"
+            )
             ax_time.plot(exp.time, exp.tip_xy[:, exp_post, axis_index], ".", color=colour, ms=3, label=f"track {name}")
         ax_time.set(
             xlabel=f"experiment time (s)  [sim time x {k:.4g}]",
@@ -1507,7 +1516,9 @@ def compare_files(
     and, if ``plot_path`` is given, save the overlay plot there."""
     sim = read_trajectory_h5(sim_path)
     exp = read_trajectory_h5(track_path)
-    result = compare_trajectories(sim, exp, time_scale=time_scale, pairs=pairs, bracket=bracket, min_overlap=min_overlap)
+    result = compare_trajectories(
+        sim, exp, time_scale=time_scale, pairs=pairs, bracket=bracket, min_overlap=min_overlap
+    )
     if plot_path is not None:
         plot_comparison(sim, exp, result, plot_path)
     return result

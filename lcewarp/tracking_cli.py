@@ -114,8 +114,7 @@ class _RoiAction(argparse.Action):
         x, y, w, h = values
         if x < 0 or y < 0 or w <= 0 or h <= 0:
             parser.error(
-                f"argument {option_string}: X Y W H (px) needs X >= 0, Y >= 0, W > 0, H > 0, "
-                f"got {x} {y} {w} {h}"
+                f"argument {option_string}: X Y W H (px) needs X >= 0, Y >= 0, W > 0, H > 0, got {x} {y} {w} {h}"
             )
         setattr(namespace, self.dest, (x, y, w, h))
 
@@ -154,9 +153,18 @@ def register(subparsers) -> None:
         type=_existing_path("input"),
         help="video (mp4, avi, ...), multi-page TIFF, single image, or folder of PNG/TIFF frames (sorted by name)",
     )
-    track.add_argument("--post", choices=["square", "circle"], default="square", help="shape of a post's top face (default: %(default)s)")
-    track.add_argument("--um-per-px", type=_positive_float("--um-per-px", "um per pixel"), required=True, help="image scale, um/px")
-    track.add_argument("--fps", type=_positive_float("--fps", "frames per second"), required=True, help="frame rate, 1/s")
+    track.add_argument(
+        "--post",
+        choices=["square", "circle"],
+        default="square",
+        help="shape of a post's top face (default: %(default)s)",
+    )
+    track.add_argument(
+        "--um-per-px", type=_positive_float("--um-per-px", "um per pixel"), required=True, help="image scale, um/px"
+    )
+    track.add_argument(
+        "--fps", type=_positive_float("--fps", "frames per second"), required=True, help="frame rate, 1/s"
+    )
     track.add_argument(
         "--roi",
         nargs=4,
@@ -172,7 +180,12 @@ def register(subparsers) -> None:
         default="luma",
         help="colour channel to threshold in colour videos (default: %(default)s)",
     )
-    track.add_argument("--polarity", choices=["bright", "dark"], default="bright", help="posts brighter (fluorescence) or darker than the background (default: %(default)s)")
+    track.add_argument(
+        "--polarity",
+        choices=["bright", "dark"],
+        default="bright",
+        help="posts brighter (fluorescence) or darker than the background (default: %(default)s)",
+    )
     track.add_argument(
         "--background-degree",
         type=int,
@@ -181,13 +194,45 @@ def register(subparsers) -> None:
         default=2,
         help="degree of the polynomial illumination correction; -1 subtracts the median only (default: %(default)s)",
     )
-    track.add_argument("--smooth-px", type=_non_negative_float("--smooth-px", "px"), default=1.0, help="Gaussian smoothing before the boundary is traced, px (default: %(default)s)")
-    track.add_argument("--min-area-px", type=_non_negative_float("--min-area-px", "px^2"), default=30.0, help="smallest component that can be a post, px^2 (default: %(default)s)")
-    track.add_argument("--max-area-px", type=_positive_float("--max-area-px", "px^2"), default=math.inf, help="largest component that can be a post, px^2 (default: no limit)")
-    track.add_argument("--gate-px", type=_positive_float("--gate-px", "px"), default=None, help="largest jump of a post between frames, px (default: half its edge/diameter)")
-    track.add_argument("--min-snr", type=_positive_float("--min-snr", "noise standard deviations"), default=5.0, help="threshold at least this many noise standard deviations above the background (default: %(default)s)")
-    track.add_argument("--max-frames", type=_positive_int("--max-frames"), default=None, help="read at most this many frames (default: all)")
-    track.add_argument("-o", "--output", type=Path, default=None, help="output HDF5 (default: <input>_track.h5 beside the input)")
+    track.add_argument(
+        "--smooth-px",
+        type=_non_negative_float("--smooth-px", "px"),
+        default=1.0,
+        help="Gaussian smoothing before the boundary is traced, px (default: %(default)s)",
+    )
+    track.add_argument(
+        "--min-area-px",
+        type=_non_negative_float("--min-area-px", "px^2"),
+        default=30.0,
+        help="smallest component that can be a post, px^2 (default: %(default)s)",
+    )
+    track.add_argument(
+        "--max-area-px",
+        type=_positive_float("--max-area-px", "px^2"),
+        default=math.inf,
+        help="largest component that can be a post, px^2 (default: no limit)",
+    )
+    track.add_argument(
+        "--gate-px",
+        type=_positive_float("--gate-px", "px"),
+        default=None,
+        help="largest jump of a post between frames, px (default: half its edge/diameter)",
+    )
+    track.add_argument(
+        "--min-snr",
+        type=_positive_float("--min-snr", "noise standard deviations"),
+        default=5.0,
+        help="threshold at least this many noise standard deviations above the background (default: %(default)s)",
+    )
+    track.add_argument(
+        "--max-frames",
+        type=_positive_int("--max-frames"),
+        default=None,
+        help="read at most this many frames (default: all)",
+    )
+    track.add_argument(
+        "-o", "--output", type=Path, default=None, help="output HDF5 (default: <input>_track.h5 beside the input)"
+    )
     track.add_argument("--plot", type=Path, default=None, help="trajectory plot PNG (default: the output with .png)")
     track.add_argument("--no-plot", action="store_true", help="do not write the trajectory plot")
     track.add_argument("-q", "--quiet", action="store_true", help="print no summary")
@@ -203,8 +248,16 @@ def register(subparsers) -> None:
         ),
     )
     compare.add_argument("sim", metavar="SIM.h5", type=_existing_path("simulation file"), help="simulation result")
-    compare.add_argument("track", metavar="TRACK.h5", type=_existing_path("tracking file"), help="tracking result of lcewarp track")
-    compare.add_argument("--time-scale", type=_time_scale, default=None, metavar="K|fit", help="k with sim time * k = experiment time, or 'fit' (default: 1)")
+    compare.add_argument(
+        "track", metavar="TRACK.h5", type=_existing_path("tracking file"), help="tracking result of lcewarp track"
+    )
+    compare.add_argument(
+        "--time-scale",
+        type=_time_scale,
+        default=None,
+        metavar="K|fit",
+        help="k with sim time * k = experiment time, or 'fit' (default: 1)",
+    )
     compare.add_argument(
         "--time-scale-range",
         nargs=2,
@@ -214,9 +267,26 @@ def register(subparsers) -> None:
         default=None,
         help="bracket for fitting k (default: duration ratio / 10 .. * 10)",
     )
-    compare.add_argument("--pair", type=_pair, action="append", default=None, metavar="SIM:TRACK", help="compare sim post SIM with tracked post TRACK (repeatable; default: i with i)")
-    compare.add_argument("--min-overlap", type=_fraction("--min-overlap"), default=0.5, help="fraction of experiment samples that must fall in the simulated span when fitting k (default: %(default)s)")
-    compare.add_argument("--plot", type=Path, default=None, help="overlay plot PNG (default: <track>_vs_<sim>.png beside the tracking file)")
+    compare.add_argument(
+        "--pair",
+        type=_pair,
+        action="append",
+        default=None,
+        metavar="SIM:TRACK",
+        help="compare sim post SIM with tracked post TRACK (repeatable; default: i with i)",
+    )
+    compare.add_argument(
+        "--min-overlap",
+        type=_fraction("--min-overlap"),
+        default=0.5,
+        help="fraction of experiment samples that must fall in the simulated span when fitting k (default: %(default)s)",
+    )
+    compare.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        help="overlay plot PNG (default: <track>_vs_<sim>.png beside the tracking file)",
+    )
     compare.add_argument("--no-plot", action="store_true", help="do not write the overlay plot")
     compare.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON here")
     compare.set_defaults(func=run_compare)
@@ -229,14 +299,33 @@ def _fail(command: str, message: str) -> SystemExit:
 def _track_command_line(args: argparse.Namespace, parameters: tracking.TrackParameters) -> str:
     """The equivalent ``lcewarp track`` command with every option spelled out (for provenance:
     it reruns the same analysis even after defaults change)."""
-    words = ["lcewarp", "track", str(args.source), "--post", parameters.post,
-             "--um-per-px", repr(parameters.um_per_px), "--fps", repr(parameters.fps)]
+    words = [
+        "lcewarp",
+        "track",
+        str(args.source),
+        "--post",
+        parameters.post,
+        "--um-per-px",
+        repr(parameters.um_per_px),
+        "--fps",
+        repr(parameters.fps),
+    ]
     if parameters.roi is not None:
         words += ["--roi", *(str(v) for v in parameters.roi)]
-    words += ["--channel", parameters.channel, "--polarity", parameters.polarity,
-              "--background-degree", str(parameters.background_degree),
-              "--smooth-px", repr(parameters.smooth_px), "--min-area-px", repr(parameters.min_area_px),
-              "--min-snr", repr(parameters.min_snr)]
+    words += [
+        "--channel",
+        parameters.channel,
+        "--polarity",
+        parameters.polarity,
+        "--background-degree",
+        str(parameters.background_degree),
+        "--smooth-px",
+        repr(parameters.smooth_px),
+        "--min-area-px",
+        repr(parameters.min_area_px),
+        "--min-snr",
+        repr(parameters.min_snr),
+    ]
     if math.isfinite(parameters.max_area_px):
         words += ["--max-area-px", repr(parameters.max_area_px)]
     if parameters.gate_px is not None:

@@ -64,11 +64,15 @@ def test_bending_mode_changes_sign_where_eps_zz_does():
     assert shear_mode(H, A, 5.0, 45.0, 0.05) > 0 > shear_mode(H, A, 5.0, 135.0, 0.05)
     assert shear_mode(H, A, 5.0, 0.0, 0.05) == 0.0
     # Seeking and avoiding branches differ by twice the bending mode, which changes sign.
-    gap = lambda th: tip_displacement(H, A, 5.0, th, 0.05, "seeking") - tip_displacement(H, A, 5.0, th, 0.05, "avoiding")  # noqa: E731
+    gap = lambda th: (
+        tip_displacement(H, A, 5.0, th, 0.05, "seeking") - tip_displacement(H, A, 5.0, th, 0.05, "avoiding")
+    )  # noqa: E731
     assert gap(below) > 0 > gap(above)
 
 
-@pytest.mark.parametrize("edge,depth,theta", [(30.0, 5.0, 0.0), (15.0, 3.7, 40.0), (50.0, 11.2, 60.0), (25.0, 5.0, 52.0)])
+@pytest.mark.parametrize(
+    "edge,depth,theta", [(30.0, 5.0, 0.0), (15.0, 3.7, 40.0), (50.0, 11.2, 60.0), (25.0, 5.0, 52.0)]
+)
 def test_balance_has_no_resultant_and_matches_the_beam_solution(edge, depth, theta):
     eps_a = 0.03
     sol = bilayer_balance(H, edge, depth, theta, eps_a, fibres=37)
@@ -142,7 +146,9 @@ def _post_scene(direction, kinetics=False, on=None, branch="auto", bending="clos
         light["on"] = on
     return {
         "simulation": {"name": "analytic", "duration": duration, "dt": 1.0, "model": "analytic", "device": "cpu"},
-        "structures": [{"type": "post", "shape": "square", "size": A, "height": H, "director": {"theta": theta, "phi": 90.0}}],
+        "structures": [
+            {"type": "post", "shape": "square", "size": A, "height": H, "director": {"theta": theta, "phi": 90.0}}
+        ],
         "lights": [light],
         "reduced": {"kinetics": kinetics, "branch": branch, "bending": bending},
         "output": {"frame_every": 2.0, "usd": False, "xdmf": False, "plots": False},
@@ -171,8 +177,11 @@ def test_scene_kinetics_follow_the_exact_first_order_law():
     r = lcewarp.run(_post_scene([1.0, 0.0, 0.0], kinetics=True, on=on, theta=0.0), write_files=False)
     rate_on = 1e-4 * 60.0 + 1.0 / 120.0
     n_eq = 1e-4 * 60.0 / rate_on
-    n = np.where(r.time <= 20.0, n_eq * (1 - np.exp(-rate_on * r.time)),
-                 n_eq * (1 - np.exp(-rate_on * 20.0)) * np.exp(-(r.time - 20.0) / 120.0))
+    n = np.where(
+        r.time <= 20.0,
+        n_eq * (1 - np.exp(-rate_on * r.time)),
+        n_eq * (1 - np.exp(-rate_on * 20.0)) * np.exp(-(r.time - 20.0) / 120.0),
+    )
     # Light travelling +x lights the -x face: a z-aligned post bends towards -x, no shear.
     expected = -bending_mode(H, A, 5.0, 0.0, free_contraction(n))
     assert r.tip[:, 0, 0] == pytest.approx(expected, rel=1e-12, abs=1e-12)

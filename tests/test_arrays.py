@@ -26,7 +26,12 @@ OUTPUT = {"frame_every": 2.0, "fields": ["intensity"], "usd": False, "xdmf": Fal
 
 def array_scene(structures, lights=None, **simulation):
     sim = {"name": "arrays", "duration": 4.0, "dt": 2.0, "voxel": 3.0, "device": "cpu", **simulation}
-    return {"simulation": sim, "structures": structures, "lights": lights or [{"direction": [1.0, 0.0, 0.0]}], "output": dict(OUTPUT)}
+    return {
+        "simulation": sim,
+        "structures": structures,
+        "lights": lights or [{"direction": [1.0, 0.0, 0.0]}],
+        "output": dict(OUTPUT),
+    }
 
 
 # -- layouts ----------------------------------------------------------------------------------
@@ -81,10 +86,32 @@ def test_custom_centres_from_a_list_or_a_csv_file(tmp_path):
     csv = tmp_path / "posts.csv"
     csv.write_text("x_um, y_um\n0, 0\n# a comment\n80.5, -3\n160, 40  # trailing comment\n")
     assert np.array_equal(read_centers_csv(csv), [[0, 0], [80.5, -3], [160, 40]])
-    from_file = load_scene(array_scene([{"type": "array", "layout": "custom", "file": str(csv), "center": [10.0, 0.0],
-                                          "post": {"size": 12.0, "height": 30.0}}]))
-    from_list = load_scene(array_scene([{"type": "array", "layout": "custom", "centers": [[0, 0], [80.5, -3], [160, 40]],
-                                          "center": [10.0, 0.0], "post": {"size": 12.0, "height": 30.0}}]))
+    from_file = load_scene(
+        array_scene(
+            [
+                {
+                    "type": "array",
+                    "layout": "custom",
+                    "file": str(csv),
+                    "center": [10.0, 0.0],
+                    "post": {"size": 12.0, "height": 30.0},
+                }
+            ]
+        )
+    )
+    from_list = load_scene(
+        array_scene(
+            [
+                {
+                    "type": "array",
+                    "layout": "custom",
+                    "centers": [[0, 0], [80.5, -3], [160, 40]],
+                    "center": [10.0, 0.0],
+                    "post": {"size": 12.0, "height": 30.0},
+                }
+            ]
+        )
+    )
     assert np.array_equal(structures_from_scene(from_file)[2], structures_from_scene(from_list)[2])
     assert np.array_equal(structures_from_scene(from_list)[2], [[10, 0], [90.5, -3], [170, 40]])
     bad = tmp_path / "bad.csv"
@@ -97,13 +124,36 @@ def test_custom_centres_from_a_list_or_a_csv_file(tmp_path):
 
 
 def test_names_centres_and_structures_follow_the_lattice_order():
-    scene = load_scene(array_scene([
-        {"type": "post", "size": 12.0, "height": 30.0, "center": [-200.0, 0.0]},
-        {"type": "array", "name": "grid", "layout": "square", "rows": 2, "cols": 3, "spacing": 40.0, "missing": [[0, 1]],
-         "post": {"shape": "circle", "size": 12.0, "height": 30.0},
-         "overrides": [{"index": [1, 2], "size": 18.0, "director": {"theta": 30.0, "phi": 90.0}}, {"index": 3, "height": 21.0}]},
-        {"type": "jointed", "shape": "L", "arm_length": 24.0, "width": 6.0, "thickness": 6.0, "center": [200.0, 0.0], "anchor": "joint"},
-    ]))
+    scene = load_scene(
+        array_scene(
+            [
+                {"type": "post", "size": 12.0, "height": 30.0, "center": [-200.0, 0.0]},
+                {
+                    "type": "array",
+                    "name": "grid",
+                    "layout": "square",
+                    "rows": 2,
+                    "cols": 3,
+                    "spacing": 40.0,
+                    "missing": [[0, 1]],
+                    "post": {"shape": "circle", "size": 12.0, "height": 30.0},
+                    "overrides": [
+                        {"index": [1, 2], "size": 18.0, "director": {"theta": 30.0, "phi": 90.0}},
+                        {"index": 3, "height": 21.0},
+                    ],
+                },
+                {
+                    "type": "jointed",
+                    "shape": "L",
+                    "arm_length": 24.0,
+                    "width": 6.0,
+                    "thickness": 6.0,
+                    "center": [200.0, 0.0],
+                    "anchor": "joint",
+                },
+            ]
+        )
+    )
     names = scene.structure_names()
     assert names == ["post0", "grid[0]", "grid[2]", "grid[3]", "grid[4]", "grid[5]", "jointed2"]
     structures, built_names, centres = structures_from_scene(scene)
@@ -115,13 +165,22 @@ def test_names_centres_and_structures_follow_the_lattice_order():
     heights = [s.cells.shape[2] for s in structures[1:6]]
     assert widths == [4, 4, 4, 4, 6] and heights == [10, 10, 7, 10, 10]
     tilted = np.array([0.0, np.sin(np.radians(30.0)), np.cos(np.radians(30.0))])
-    assert np.allclose(structures[5].director, tilted) and all(np.allclose(s.director, [0, 0, 1]) for s in structures[1:5])
+    assert np.allclose(structures[5].director, tilted) and all(
+        np.allclose(s.director, [0, 0, 1]) for s in structures[1:5]
+    )
     mesh = build_hex_mesh(structures)
     assert mesh.names == tuple(names) and mesh.structure_count == 7
 
 
 def test_override_of_a_missing_post_or_an_unknown_site_is_an_error():
-    base = {"type": "array", "layout": "square", "rows": 2, "cols": 2, "spacing": 40.0, "post": {"size": 12.0, "height": 30.0}}
+    base = {
+        "type": "array",
+        "layout": "square",
+        "rows": 2,
+        "cols": 2,
+        "spacing": 40.0,
+        "post": {"size": 12.0, "height": 30.0},
+    }
     with pytest.raises(SceneError, match="listed in missing"):
         load_scene(array_scene([{**base, "missing": [3], "overrides": [{"index": [1, 1], "size": 6.0}]}]))
     with pytest.raises(SceneError, match=r"overrides\[0\]"):
@@ -140,22 +199,49 @@ def test_overlapping_boxes_matches_brute_force(rng):
     boxes = np.stack([lo[:, 0], lo[:, 0] + size[:, 0], lo[:, 1], lo[:, 1] + size[:, 1]], axis=1)
     i, j = overlapping_boxes(boxes)
     a, b = np.triu_indices(len(boxes), 1)
-    brute = (boxes[a, 0] < boxes[b, 1]) & (boxes[b, 0] < boxes[a, 1]) & (boxes[a, 2] < boxes[b, 3]) & (boxes[b, 2] < boxes[a, 3])
-    assert len(i) > 0 and {(x, y) for x, y in zip(i.tolist(), j.tolist())} == set(zip(a[brute].tolist(), b[brute].tolist()))
+    brute = (
+        (boxes[a, 0] < boxes[b, 1])
+        & (boxes[b, 0] < boxes[a, 1])
+        & (boxes[a, 2] < boxes[b, 3])
+        & (boxes[b, 2] < boxes[a, 3])
+    )
+    assert len(i) > 0 and {(x, y) for x, y in zip(i.tolist(), j.tolist())} == set(
+        zip(a[brute].tolist(), b[brute].tolist())
+    )
 
 
 def test_overlaps_between_posts_and_structures_are_found_and_1000_posts_validate_fast():
     post = {"shape": "circle", "size": 30.0, "height": 150.0}
-    with pytest.raises(SceneError, match=r"structures\[0\] post 0 \(row 0, col 0\) and structures\[0\] post 1 \(row 0, col 1\) overlap"):
-        load_scene(array_scene([{"type": "array", "layout": "square", "rows": 3, "cols": 3, "spacing": 25.0, "post": post}]))
+    with pytest.raises(
+        SceneError, match=r"structures\[0\] post 0 \(row 0, col 0\) and structures\[0\] post 1 \(row 0, col 1\) overlap"
+    ):
+        load_scene(
+            array_scene([{"type": "array", "layout": "square", "rows": 3, "cols": 3, "spacing": 25.0, "post": post}])
+        )
     with pytest.raises(SceneError, match=r"structures\[0\] post 7 and structures\[1\] overlap"):
-        load_scene(array_scene([{"type": "array", "layout": "string", "count": 10, "spacing": 50.0, "post": post},
-                                {"type": "post", "size": 30.0, "center": [125.0, 20.0]}]))
+        load_scene(
+            array_scene(
+                [
+                    {"type": "array", "layout": "string", "count": 10, "spacing": 50.0, "post": post},
+                    {"type": "post", "size": 30.0, "center": [125.0, 20.0]},
+                ]
+            )
+        )
     with pytest.raises(SceneError, match="and 1 more overlapping pairs"):  # 11 neighbour pairs, 10 listed
         load_scene(array_scene([{"type": "array", "layout": "string", "count": 12, "spacing": 20.0, "post": post}]))
     # Square posts exactly one edge apart touch but do not overlap; 25 x 40 = 1000 posts.
-    big = array_scene([{"type": "array", "layout": "square", "rows": 25, "cols": 40, "spacing": 30.0,
-                        "post": {"shape": "square", "size": 30.0, "height": 150.0}}])
+    big = array_scene(
+        [
+            {
+                "type": "array",
+                "layout": "square",
+                "rows": 25,
+                "cols": 40,
+                "spacing": 30.0,
+                "post": {"shape": "square", "size": 30.0, "height": 150.0},
+            }
+        ]
+    )
     t0 = time.perf_counter()
     scene = load_scene(big)
     assert len(scene.structure_names()) == 1000
@@ -185,7 +271,9 @@ def test_shadowed_posts_of_a_string_get_less_light_than_the_first():
     side, lamp pair): the first post stays nearly opaque over the run (Gamma I t ~ 1e-2), so the
     lit faces of the posts behind it get at most what crosses 12 um of it (exp(-12/5) ~ 0.09);
     without inter-structure shadowing they would get the full light."""
-    structures = [{"type": "array", "layout": "string", "count": 3, "spacing": 30.0, "post": {"size": 12.0, "height": 30.0}}]
+    structures = [
+        {"type": "array", "layout": "string", "count": 3, "spacing": 30.0, "post": {"size": 12.0, "height": 30.0}}
+    ]
     lights = [{"direction": [1.0, 0.0, 0.0], "intensity": 5.0, "lamp_pair": True, "half_angle": 1.0}]
     scene = array_scene(structures, lights, duration=20.0, dt=4.0)
     scene["effects"] = {"mechanics": False, "shadowing": True}

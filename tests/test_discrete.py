@@ -62,8 +62,15 @@ def test_isolated_post_bends_towards_the_light_with_amplitude_F_over_k(direction
 
 def test_post_in_full_shadow_receives_no_force(device):
     light = DirectionalLight((1.0, 0.0, 0.0), 115.0)  # travels +x: the post at -22.5 um is in front
-    posts = PostArray(["front", "back"], np.array([[-22.5, 0.0], [22.5, 0.0]]), np.array([30.0, 20.0]), np.array([150.0, 150.0]),
-                      ["circle"] * 2, np.array([[0.0, 0.0, 1.0]] * 2), np.zeros(2))
+    posts = PostArray(
+        ["front", "back"],
+        np.array([[-22.5, 0.0], [22.5, 0.0]]),
+        np.array([30.0, 20.0]),
+        np.array([150.0, 150.0]),
+        ["circle"] * 2,
+        np.array([[0.0, 0.0, 1.0]] * 2),
+        np.zeros(2),
+    )
     m = DiscreteModel(posts, [light], l_shadow=300.0, delta_non=1.0, response_time=5.0, dt_max=1.0, device=device)
     # The front post's shadow is narrower than it is but, 45-60 um behind it, still wider than the
     # back post's activated range.
@@ -83,12 +90,19 @@ def test_post_in_full_shadow_receives_no_force(device):
 def _mirror_run(sign, device, **kw):
     # The last post sits 200 um behind the first, 6 um aside: the tapered shadow (3 um wide there)
     # splits one half of its disks into two lit pieces.
-    centers = np.array([[0.0, 0.0], [-50.0, 12.0], [60.0, -8.0], [-20.0, 70.0], [35.0, 40.0], [95.0, 25.0], [161.4, 118.3]])
+    centers = np.array(
+        [[0.0, 0.0], [-50.0, 12.0], [60.0, -8.0], [-20.0, 70.0], [35.0, 40.0], [95.0, 25.0], [161.4, 118.3]]
+    )
     centers[:, 0] *= sign
-    lights = [DirectionalLight((0.8 * sign, 0.55, -0.15), 115.0, on=((0.0, 12.0), (15.0, 40.0))),
-              DirectionalLight((0.3 * sign, -0.9, 0.0), 40.0)]
-    posts = PostArray.from_arrays(centers, size=[30.0, 30.0, 24.0, 30.0, 36.0, 30.0, 30.0],
-                                  height=[150.0, 150.0, 120.0, 150.0, 150.0, 90.0, 150.0])
+    lights = [
+        DirectionalLight((0.8 * sign, 0.55, -0.15), 115.0, on=((0.0, 12.0), (15.0, 40.0))),
+        DirectionalLight((0.3 * sign, -0.9, 0.0), 40.0),
+    ]
+    posts = PostArray.from_arrays(
+        centers,
+        size=[30.0, 30.0, 24.0, 30.0, 36.0, 30.0, 30.0],
+        height=[150.0, 150.0, 120.0, 150.0, 150.0, 90.0, 150.0],
+    )
     m = DiscreteModel(posts, lights, l_shadow=250.0, response_time=3.0, dt_max=1.0, device=device, **kw)
     m.advance(30.0)
     return m.tip.numpy(), m
@@ -103,9 +117,13 @@ def test_mirrored_layout_and_light_give_exactly_mirrored_motion(options, device)
         assert np.array_equal(mirrored[:, 0], -tips[:, 0]) and np.array_equal(mirrored[:, 1], tips[:, 1])
     else:
         # GPUs fuse multiply-adds at the compiler's choice: mirrored to float32 rounding there.
-        assert np.allclose(mirrored, tips * np.array([-1.0, 1.0], dtype=np.float32), rtol=0, atol=1e-5 * np.abs(tips).max())
+        assert np.allclose(
+            mirrored, tips * np.array([-1.0, 1.0], dtype=np.float32), rtol=0, atol=1e-5 * np.abs(tips).max()
+        )
     # Not trivially so: the shadows push posts sideways, differently in x and y.
-    free = model([[0.0, 0.0]], m.lights, size=30.0, l_shadow=250.0, response_time=3.0, dt_max=1.0, device=device, **options)
+    free = model(
+        [[0.0, 0.0]], m.lights, size=30.0, l_shadow=250.0, response_time=3.0, dt_max=1.0, device=device, **options
+    )
     free.advance(30.0)
     assert np.abs(tips[0] - free.tip.numpy()[0]).max() > 0.1
 
@@ -114,7 +132,9 @@ def test_rk4_converges_at_fourth_order_on_a_smooth_coupled_case():
     # The back post is partly in the front post's shadow; both shadow edges stay inside its
     # activated width, so the forces are smooth in the positions.
     lights = [DirectionalLight((1.0, 0.0, -0.05), 115.0)]
-    run = lambda dt: (lambda m: (m.advance(8.0), m.tip_xy())[1])(model([[0.0, 0.0], [60.0, 8.0]], lights, response_time=4.0, dt_max=dt))  # noqa: E731
+    run = lambda dt: (lambda m: (m.advance(8.0), m.tip_xy())[1])(
+        model([[0.0, 0.0], [60.0, 8.0]], lights, response_time=4.0, dt_max=dt)
+    )  # noqa: E731
     reference = run(4.0 / 64)
     assert abs(reference[1, 1]) > 1.0  # the shadow drives the back post sideways
     errors = [np.abs(run(dt) - reference).max() for dt in (2.0, 1.0, 0.5)]
@@ -169,10 +189,19 @@ def test_activated_width_and_tables():
 def _scene(**reduced):
     return {
         "simulation": {"name": "discrete", "duration": 20.0, "dt": 1.0, "model": "discrete", "device": "cpu"},
-        "structures": [{"type": "post", "shape": "circle", "size": 30.0, "height": 150.0, "center": [x, 0.0]} for x in (-45.0, 0.0, 45.0)],
+        "structures": [
+            {"type": "post", "shape": "circle", "size": 30.0, "height": 150.0, "center": [x, 0.0]}
+            for x in (-45.0, 0.0, 45.0)
+        ],
         "lights": [{"direction": [1.0, 0.1, -0.1], "intensity": 115.0, "lamp_pair": True}],
         "reduced": reduced,
-        "output": {"frame_every": 2.0, "usd": True, "xdmf": True, "plots": True, "fields": ["trans_fraction", "intensity"]},
+        "output": {
+            "frame_every": 2.0,
+            "usd": True,
+            "xdmf": True,
+            "plots": True,
+            "fields": ["trans_fraction", "intensity"],
+        },
     }
 
 
@@ -195,7 +224,9 @@ def test_scene_run_keeps_the_output_contract(tmp_path):
     assert trans.min() < 0.9 and trans.max() == 1.0
     assert r.files["usd"].exists() and not any(tmp_path.glob("*.xdmf"))
     # The lamp pair acts as one lamp: twice half the intensity activates like the full one.
-    single = lcewarp.run({**_scene(), "lights": [{"direction": [1.0, 0.1, -0.1], "intensity": 115.0}]}, write_files=False)
+    single = lcewarp.run(
+        {**_scene(), "lights": [{"direction": [1.0, 0.1, -0.1], "intensity": 115.0}]}, write_files=False
+    )
     assert r.tip[-1, 0] == pytest.approx(single.tip[-1, 0], rel=0.05)
 
 
@@ -217,5 +248,8 @@ def test_cylinder_surface_caps_are_quads_around_the_axis():
     assert np.all(s.rest[top][..., 2] == 40.0)
     # Caps tile the 12-gon: their areas (shoelace) sum to its area.
     xy = s.rest[top][..., :2]
-    areas = 0.5 * np.abs(np.einsum("qi,qi->q", xy[..., 0], np.roll(xy[..., 1], -1, 1)) - np.einsum("qi,qi->q", xy[..., 1], np.roll(xy[..., 0], -1, 1)))
+    areas = 0.5 * np.abs(
+        np.einsum("qi,qi->q", xy[..., 0], np.roll(xy[..., 1], -1, 1))
+        - np.einsum("qi,qi->q", xy[..., 1], np.roll(xy[..., 0], -1, 1))
+    )
     assert areas.sum() == pytest.approx(0.5 * 12 * 25.0 * math.sin(2 * math.pi / 12), rel=1e-12)

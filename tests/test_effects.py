@@ -34,8 +34,12 @@ def launches(monkeypatch):
 
 
 def small_post(device="cpu", centers=((0.0, 0.0),), material=None, theta=0.0, phi=0.0):
-    mesh = build_hex_mesh([post_structure("square", 6.0, 18.0, 3.0, center=c, theta=theta, phi=phi, name=f"p{k}")
-                           for k, c in enumerate(centers)])
+    mesh = build_hex_mesh(
+        [
+            post_structure("square", 6.0, 18.0, 3.0, center=c, theta=theta, phi=phi, name=f"p{k}")
+            for k, c in enumerate(centers)
+        ]
+    )
     return Model(mesh, material, device=device)
 
 
@@ -61,10 +65,18 @@ def test_lone_post_under_horizontal_light_needs_no_bvh():
 
 
 def test_inter_shadowing_only_where_a_ray_can_meet_another_post():
-    along = scene(structures=[{"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 0.0], "name": "a"},
-                              {"type": "post", "size": 6.0, "height": 18.0, "center": [40.0, 0.0], "name": "b"}])
-    across = scene(structures=[{"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 0.0], "name": "a"},
-                               {"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 80.0], "name": "b"}])
+    along = scene(
+        structures=[
+            {"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 0.0], "name": "a"},
+            {"type": "post", "size": 6.0, "height": 18.0, "center": [40.0, 0.0], "name": "b"},
+        ]
+    )
+    across = scene(
+        structures=[
+            {"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 0.0], "name": "a"},
+            {"type": "post", "size": 6.0, "height": 18.0, "center": [0.0, 80.0], "name": "b"},
+        ]
+    )
     assert plan_for(along)["inter_shadowing"]["ran"]
     assert not plan_for(across)["inter_shadowing"]["ran"]
     dark = scene(lights=[{"direction": [-1.0, 0.0, 0.0], "intensity": 0.0}])
@@ -77,8 +89,11 @@ def test_non_convex_and_convex_structures_are_told_apart():
     cells = np.zeros((4, 4, 2), dtype=bool)
     cells[:, 0, :] = True
     cells[0, :, :] = True  # an L
-    shapes = [post_structure("circle", 30.0, 6.0, 3.0), post_structure("polygon", 30.0, 6.0, 3.0, sides=5, center=(60, 0)),
-              StructureCells(cells, np.array([120.0, 0, 0]), 3.0, np.array([0, 0, 1.0]))]
+    shapes = [
+        post_structure("circle", 30.0, 6.0, 3.0),
+        post_structure("polygon", 30.0, 6.0, 3.0, sides=5, center=(60, 0)),
+        StructureCells(cells, np.array([120.0, 0, 0]), 3.0, np.array([0, 0, 1.0])),
+    ]
     convex, dims = structure_geometry(build_hex_mesh(shapes))
     assert convex == [True, True, False]
     assert dims[0] == pytest.approx((30.0, 6.0))
@@ -152,17 +167,22 @@ def test_irrelevant_effects_do_not_change_the_result(light_transport):
     march; a lone straight post: self-shadowing on or off likewise. The surface march (the
     default) runs in two stages where a BVH exists, one without: the same tips to the solver's
     tolerance, not the same bits."""
+
     def same(a, b):
         if light_transport == "march":
             return np.array_equal(a, b)
         return np.allclose(a, b, rtol=1e-6, atol=1e-7 * np.abs(a).max())
 
     apart = small_post(centers=((0.0, 0.0), (0.0, 60.0)))
-    assert same(_tips(apart, inter_shadowing=True, self_shadowing=False, light_transport=light_transport),
-                _tips(apart, inter_shadowing=False, self_shadowing=False, light_transport=light_transport))
+    assert same(
+        _tips(apart, inter_shadowing=True, self_shadowing=False, light_transport=light_transport),
+        _tips(apart, inter_shadowing=False, self_shadowing=False, light_transport=light_transport),
+    )
     lone = small_post()
-    assert same(_tips(lone, inter_shadowing=False, self_shadowing=True, light_transport=light_transport),
-                _tips(lone, inter_shadowing=False, self_shadowing=False, light_transport=light_transport))
+    assert same(
+        _tips(lone, inter_shadowing=False, self_shadowing=True, light_transport=light_transport),
+        _tips(lone, inter_shadowing=False, self_shadowing=False, light_transport=light_transport),
+    )
 
 
 def test_relevant_shadowing_changes_the_result():
@@ -176,10 +196,19 @@ def test_relevant_shadowing_changes_the_result():
 
 def test_heating_programme_tilts_an_oblique_post_without_light():
     """Bulk thermal order loss acts like uniform activation: the theta = 55 (yz) post shears towards -y."""
-    s = scene(structures=[{"type": "post", "size": 6.0, "height": 18.0, "director": {"theta": 55.0, "phi": 90.0}}],
-              lights=[], simulation={"duration": 20.0, "dt": 5.0, "voxel": 3.0, "temperature": 60.0,
-                                     "temperature_schedule": [[0.0, 60.0], [20.0, 85.0]], "device": "cpu"},
-              output={"frame_every": 5.0, "usd": False, "xdmf": False, "plots": False})
+    s = scene(
+        structures=[{"type": "post", "size": 6.0, "height": 18.0, "director": {"theta": 55.0, "phi": 90.0}}],
+        lights=[],
+        simulation={
+            "duration": 20.0,
+            "dt": 5.0,
+            "voxel": 3.0,
+            "temperature": 60.0,
+            "temperature_schedule": [[0.0, 60.0], [20.0, 85.0]],
+            "device": "cpu",
+        },
+        output={"frame_every": 5.0, "usd": False, "xdmf": False, "plots": False},
+    )
     result = lcewarp.run(s, write_files=False)
     assert result.effects["thermal_actuation"]["ran"] and not result.effects["light_transport"]["ran"]
     tip = result.tip[-1, 0]
@@ -195,9 +224,22 @@ def test_heating_programme_tilts_an_oblique_post_without_light():
 def test_effects_are_recorded_in_the_result(tmp_path):
     from lcewarp.record.hdf5 import read_result
 
-    s = scene(simulation={"duration": 2.0, "dt": 1.0, "device": "cpu", "name": "fx"}, output={"frame_every": 1.0, "usd": False, "xdmf": False, "plots": False})
+    s = scene(
+        simulation={"duration": 2.0, "dt": 1.0, "device": "cpu", "name": "fx"},
+        output={"frame_every": 1.0, "usd": False, "xdmf": False, "plots": False},
+    )
     result = lcewarp.run(s, out_dir=tmp_path)
     stored = read_result(result.files["h5"])["effects"]
-    expected = {"mechanics", "light_transport", "photobleaching", "inter_shadowing", "self_shadowing", "relaxation",
-                "temperature_dependence", "thermal_actuation", "light_schedule", "skip_steady"}
+    expected = {
+        "mechanics",
+        "light_transport",
+        "photobleaching",
+        "inter_shadowing",
+        "self_shadowing",
+        "relaxation",
+        "temperature_dependence",
+        "thermal_actuation",
+        "light_schedule",
+        "skip_steady",
+    }
     assert expected <= set(stored) and all({"ran", "why"} <= set(v) for v in stored.values())

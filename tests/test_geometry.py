@@ -39,7 +39,9 @@ def test_boundary_faces_point_outward_and_close_the_surface(shape, sides):
     assert len(fwd) == len(edges) and all((b, a) in fwd for a, b in edges)
     # Divergence theorem: the enclosed volume from the oriented faces equals the voxel volume.
     p = mesh.rest_positions[q]
-    vol = sum(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, k] - p[:, 0], p[:, k + 1] - p[:, 0])).sum() / 6 for k in (1, 2))
+    vol = sum(
+        np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, k] - p[:, 0], p[:, k + 1] - p[:, 0])).sum() / 6 for k in (1, 2)
+    )
     assert vol == pytest.approx(mesh.element_count * 27.0, rel=1e-12)
 
 
@@ -75,12 +77,23 @@ def test_several_structures_keep_separate_nodes_and_offsets():
 
 
 def test_topology_tables_of_several_structures_match_a_direct_build():
-    from lcewarp.topology import (_block_sparsity, _face_neighbors, _node_elements, block_sparsity, face_neighbors,
-                                  node_elements, slot_major)
+    from lcewarp.topology import (
+        _block_sparsity,
+        _face_neighbors,
+        _node_elements,
+        block_sparsity,
+        face_neighbors,
+        node_elements,
+        slot_major,
+    )
 
-    mesh = build_hex_mesh([post_structure("square", 6.0, 9.0, 3.0, center=(0, 0)),
-                           post_structure("circle", 12.0, 6.0, 3.0, center=(30, 0)),
-                           post_structure("square", 6.0, 9.0, 3.0, center=(60, 0))])
+    mesh = build_hex_mesh(
+        [
+            post_structure("square", 6.0, 9.0, 3.0, center=(0, 0)),
+            post_structure("circle", 12.0, 6.0, 3.0, center=(30, 0)),
+            post_structure("square", 6.0, 9.0, 3.0, center=(60, 0)),
+        ]
+    )
     n = mesh.node_count
     for got, want in zip(block_sparsity(mesh), slot_major(*_block_sparsity(mesh.hexes, n))):
         assert np.array_equal(got, want)
@@ -97,8 +110,12 @@ def test_slot_major_stiffness_pattern_addresses_every_node_pair_once():
     row a, column b; columns ascend along a row; padding slots are never addressed."""
     from lcewarp.topology import block_sparsity, stored_blocks
 
-    mesh = build_hex_mesh([post_structure("circle", 12.0, 9.0, 3.0, center=(0, 0)),
-                           post_structure("square", 6.0, 6.0, 3.0, center=(30, 0))])
+    mesh = build_hex_mesh(
+        [
+            post_structure("circle", 12.0, 9.0, 3.0, center=(0, 0)),
+            post_structure("square", 6.0, 6.0, 3.0, center=(30, 0)),
+        ]
+    )
     n = mesh.node_count
     row_length, columns, element_blocks, diag_index = block_sparsity(mesh)
     width = len(columns) // n

@@ -24,20 +24,86 @@ CPU = ['simulation.device="cpu"', "output.usd=false", "output.xdmf=false", "outp
 
 # scene -> CI overrides (keys as for --set)
 CASES = {
-    "high-intensity-1000mW.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=2.0"],
-    "thin-post-15um.toml": ["simulation.voxel=3.0", "structures.0.size=6.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "thick-post-50um.toml": ["simulation.voxel=6.0", "structures.0.size=24.0", "structures.0.height=72.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "big-step-dt10.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=80.0"],
-    "big-step-dt30.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=120.0"],
-    "hot-105C.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=80.0", "simulation.dt=4.0"],
-    "strong-coupling-beta3.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "nearly-incompressible.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "grazing-light.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "axial-light.toml": ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0", "simulation.duration=40.0", "simulation.dt=4.0"],
-    "anchored-arm-end.toml": ["simulation.voxel=6.0", "structures.0.arm_length=60.0", "structures.0.width=18.0",
-                              "structures.0.thickness=18.0", "structures.0.anchor_radius=9.0", "simulation.duration=24.0", "simulation.dt=4.0"],
+    "high-intensity-1000mW.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=2.0",
+    ],
+    "thin-post-15um.toml": [
+        "simulation.voxel=3.0",
+        "structures.0.size=6.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "thick-post-50um.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=24.0",
+        "structures.0.height=72.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "big-step-dt10.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=80.0",
+    ],
+    "big-step-dt30.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=120.0",
+    ],
+    "hot-105C.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=80.0",
+        "simulation.dt=4.0",
+    ],
+    "strong-coupling-beta3.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "nearly-incompressible.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "grazing-light.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "axial-light.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=40.0",
+        "simulation.dt=4.0",
+    ],
+    "anchored-arm-end.toml": [
+        "simulation.voxel=6.0",
+        "structures.0.arm_length=60.0",
+        "structures.0.width=18.0",
+        "structures.0.thickness=18.0",
+        "structures.0.anchor_radius=9.0",
+        "simulation.duration=24.0",
+        "simulation.dt=4.0",
+    ],
     "dense-array.toml": ["simulation.voxel=6.0", "simulation.duration=24.0", "simulation.dt=4.0"]
-    + [f"structures.{k}.size=12.0" for k in range(9)] + [f"structures.{k}.height=48.0" for k in range(9)]
+    + [f"structures.{k}.size=12.0" for k in range(9)]
+    + [f"structures.{k}.height=48.0" for k in range(9)]
     + [f"structures.{k}.center=[{16.0 * (k % 3)}, {16.0 * (k // 3)}]" for k in range(9)],
 }
 
@@ -71,7 +137,10 @@ def test_hard_case_is_stable_converged_and_resolved_in_time(name):
     # The scene's dt against dt/4: the tip trajectories agree within 2 um, or the run warned.
     coarse = ci_scene(name)
     dt = coarse.simulation.dt
-    fine = lcewarp.run(ci_scene(name, [f"simulation.dt={dt / 4}", f"output.frame_every={coarse.output.frame_every}"]), write_files=False)
+    fine = lcewarp.run(
+        ci_scene(name, [f"simulation.dt={dt / 4}", f"output.frame_every={coarse.output.frame_every}"]),
+        write_files=False,
+    )
     assert np.allclose(fine.time, result.time)
     gap = np.linalg.norm(fine.tip - result.tip, axis=2).max()
     assert gap < 2.0 or log.step_warnings, f"dt = {dt} s: tip differs from dt/4 by {gap:.2f} um without a warning"
@@ -104,8 +173,13 @@ def test_posts_return_to_rest_after_the_light_goes_off():
 def test_hundred_cycles_show_no_numerical_drift():
     """100 cycles of 40 s on / 60 s off: once the cycle is periodic (cis left over from the 60 s
     off with tau = 120 s settles within a few cycles), the last cycle repeats cycle 5 within 2%."""
-    overrides = CPU + ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=36.0",
-                       "simulation.dt=20.0", "output.frame_every=20.0"]
+    overrides = CPU + [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=36.0",
+        "simulation.dt=20.0",
+        "output.frame_every=20.0",
+    ]
     result = lcewarp.run(load_scene(HARD / "cycling-100x.toml", overrides), write_files=False)
     assert result.complete and np.all(np.isfinite(result.tip))
     per_cycle = result.tip[1:, 0].reshape(100, 5, 3)  # frames at 20, 40, ..., 100 s of each cycle
@@ -125,8 +199,15 @@ def test_cpu_runs_are_deterministic():
 def test_kill_9_keeps_every_frame_and_resume_finishes(tmp_path):
     scene = tmp_path / "long.toml"
     scene.write_text((HARD / "grazing-light.toml").read_text())
-    overrides = CPU + ["simulation.voxel=6.0", "structures.0.size=12.0", "structures.0.height=60.0",
-                       "simulation.duration=120.0", "simulation.dt=1.0", "output.frame_every=1.0", 'simulation.name="long"']
+    overrides = CPU + [
+        "simulation.voxel=6.0",
+        "structures.0.size=12.0",
+        "structures.0.height=60.0",
+        "simulation.duration=120.0",
+        "simulation.dt=1.0",
+        "output.frame_every=1.0",
+        'simulation.name="long"',
+    ]
     args = [sys.executable, "-m", "lcewarp", "run", str(scene), "--out", str(tmp_path / "out"), "-q"]
     for o in overrides:
         args += ["--set", o]

@@ -19,15 +19,21 @@ L_B = 5.0  # um, SPEC Beer length
 
 
 def post(device, size=30.0, height=30.0, voxel=3.0, centers=((0.0, 0.0),), **kw):
-    mesh = build_hex_mesh([post_structure("square", size, height, voxel, center=c, name=f"p{k}", **kw)
-                           for k, c in enumerate(centers)])
+    mesh = build_hex_mesh(
+        [post_structure("square", size, height, voxel, center=c, name=f"p{k}", **kw) for k, c in enumerate(centers)]
+    )
     return Model(mesh, device=device)
 
 
 def depth_for(model, direction, state=None, shadowing=True, photobleaching=True, transport="march"):
     state = state or State(model)
-    lt = LightTransport(model, [DirectionalLight(direction, 1.0)], shadowing=shadowing, photobleaching=photobleaching,
-                        transport=transport)
+    lt = LightTransport(
+        model,
+        [DirectionalLight(direction, 1.0)],
+        shadowing=shadowing,
+        photobleaching=photobleaching,
+        transport=transport,
+    )
     lt.optical_depths(state, [0])
     return lt.optical_depth[0].numpy()
 
@@ -172,8 +178,10 @@ def _u_and_posts(device, inner: bool):
     cells[:3, :, :] = True
     cells[7:, :, :] = True
     cells[:, :, 0] = True
-    structures = [StructureCells(cells, np.zeros(3), 3.0, np.array([0, 0, 1.0])),
-                  post_structure("square", 12.0, 15.0, 3.0, center=(37.5, 3.0), name="upstream")]
+    structures = [
+        StructureCells(cells, np.zeros(3), 3.0, np.array([0, 0, 1.0])),
+        post_structure("square", 12.0, 15.0, 3.0, center=(37.5, 3.0), name="upstream"),
+    ]
     if inner:
         structures.append(post_structure("square", 6.0, 15.0, 3.0, center=(15.0, 3.0), name="inner"))
     return Model(build_hex_mesh(structures), device=device)
@@ -210,8 +218,13 @@ def test_skipping_its_own_bounds_changes_only_the_cost_of_a_ray(device, inner):
         if not skip:
             light.structure_isolated.zero_()
         depth, steps, casts = (wp.zeros(n, dtype=t, device=device) for t in (wp.float64, wp.int32, wp.int32))
-        wp.launch(optics.march_optical_depth, dim=n, inputs=light.march_inputs(0) + [0],
-                  outputs=[depth, steps, casts] + light.march_outputs(0)[3:], device=device)
+        wp.launch(
+            optics.march_optical_depth,
+            dim=n,
+            inputs=light.march_inputs(0) + [0],
+            outputs=[depth, steps, casts] + light.march_outputs(0)[3:],
+            device=device,
+        )
         runs[skip] = depth.numpy(), casts.numpy()
     X = model.mesh.rest_positions
     probe = (model.mesh.structure_of_node == 0) & np.isclose(X[:, 0], 9.0) & (X[:, 2] >= 6.0) & (X[:, 2] <= 12.0)
@@ -412,7 +425,10 @@ def _trajectory(model, coupling, dt, duration=16.0):
 def test_predictor_corrector_is_second_order_and_split_first_order(device):
     model = post(device, size=9.0, height=30.0)
     reference = _trajectory(model, "predictor-corrector", 0.25)
-    err = {c: [np.abs(_trajectory(model, c, dt) - reference).max() for dt in (4.0, 2.0)] for c in ("split", "predictor-corrector")}
+    err = {
+        c: [np.abs(_trajectory(model, c, dt) - reference).max() for dt in (4.0, 2.0)]
+        for c in ("split", "predictor-corrector")
+    }
     order = {c: math.log2(e[0] / e[1]) for c, e in err.items()}
     assert 0.7 < order["split"] < 1.5
     assert order["predictor-corrector"] > 1.6
@@ -479,6 +495,7 @@ def test_lights_marched_on_their_own_streams_equal_one_after_another(rng, transp
 
 # ---- SPEC's upstream recursion (the alternative transport; the march is the default) ----------
 
+
 @pytest.mark.parametrize("direction", [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, -1.0)])
 def test_upstream_recursion_is_exact_for_light_along_the_voxel_lattice(device, direction):
     """Lateral, axial and 45-degree light cross each hex from node to node (interpolation weights
@@ -533,8 +550,8 @@ def test_upstream_recursion_shadows_like_the_march(device):
     assert np.abs(d - depth_for(model, (1.0, 0.0, 0.0))).max() < 1e-5
 
 
-
 # ---- The surface march (interior rays take the light arriving at their structure's surface) ----
+
 
 def _lights_of(model, direction, state, transport, **options):
     light = LightTransport(model, [DirectionalLight(direction, 1.0)], transport=transport, **options)
@@ -549,9 +566,11 @@ def test_surface_march_is_exact_where_rays_leave_through_nodes(device, rng, dire
     the march's depths, in posts that shadow each other, through the staircase of a circular post
     (whose concave corners' rays run along the next step: rays leaving next to them go on exactly)
     and in a U that shadows itself, with far fewer BVH casts."""
-    structures = [post_structure("square", 12.0, 15.0, 3.0, center=(0.0, 0.0), name="a"),
-                  post_structure("circle", 15.0, 15.0, 1.5, center=(30.0, 0.0), name="b"),
-                  post_structure("square", 12.0, 15.0, 3.0, center=(60.0, 3.0), name="c")]
+    structures = [
+        post_structure("square", 12.0, 15.0, 3.0, center=(0.0, 0.0), name="a"),
+        post_structure("circle", 15.0, 15.0, 1.5, center=(30.0, 0.0), name="b"),
+        post_structure("square", 12.0, 15.0, 3.0, center=(60.0, 3.0), name="c"),
+    ]
     cells = np.zeros((10, 2, 5), dtype=bool)
     cells[:3], cells[7:], cells[:, :, 0] = True, True, True
     structures.append(StructureCells(cells, np.array([-15.0, 30.0, 0.0]), 3.0, np.array([0, 0, 1.0])))
@@ -605,8 +624,13 @@ def test_surface_march_gives_shadowed_circular_posts_their_light_without_bias(de
     much light at 6 and 3 um; the concave corners' light from outside (their rays from the node
     as if in air, which is what self-shadowing off means) takes the bias out: each post's mean
     intensity within 1 % of the march."""
-    mesh = build_hex_mesh([post_structure("circle", 30.0, 12.0, 3.0, center=(75.0 * i, 75.0 * j), name=f"p{i}{j}")
-                           for i in range(3) for j in range(3)])
+    mesh = build_hex_mesh(
+        [
+            post_structure("circle", 30.0, 12.0, 3.0, center=(75.0 * i, 75.0 * j), name=f"p{i}{j}")
+            for i in range(3)
+            for j in range(3)
+        ]
+    )
     model = Model(mesh, device=device)
     lights = lamp_pair((1.0, 1.0, 0.0), 1.0)
     state = State(model)
@@ -632,15 +656,26 @@ def test_surface_march_converges_to_the_march_under_refinement():
         model = post("cpu", size=12.0, height=24.0, voxel=voxel, centers=((0.0, 0.0), (21.0, 6.0)))
         state = State(model)
         exact = np.exp(-_lights_of(model, direction, state, "march", photobleaching=False).optical_depth[0].numpy())
-        surface = np.exp(-_lights_of(model, direction, state, "surface_march", photobleaching=False).optical_depth[0].numpy())
+        surface = np.exp(
+            -_lights_of(model, direction, state, "surface_march", photobleaching=False).optical_depth[0].numpy()
+        )
         mean[voxel] = float(np.abs(surface - exact).mean())
         worst[voxel] = float(np.abs(surface - exact).max())
     assert mean[0.75] < 0.6 * mean[1.5] < 0.6 * 0.6 * mean[3.0]
     assert mean[3.0] > 1e-3 and max(worst.values()) < 0.2  # an approximation here, and a mild one
 
+
 @wp.kernel(enable_backward=False)
-def _exit_of(points: wp.array(dtype=wp.vec3), hexes: wp.array2d(dtype=wp.int32), face_neighbors: wp.array2d(dtype=wp.int32),
-             e: int, origin: wp.vec3, ray: optics.RaySpace, previous: int, out: wp.array(dtype=wp.vec2)):
+def _exit_of(
+    points: wp.array(dtype=wp.vec3),
+    hexes: wp.array2d(dtype=wp.int32),
+    face_neighbors: wp.array2d(dtype=wp.int32),
+    e: int,
+    origin: wp.vec3,
+    ray: optics.RaySpace,
+    previous: int,
+    out: wp.array(dtype=wp.vec2),
+):
     out[0] = optics.element_exit(points, hexes, face_neighbors, e, origin, ray, previous)
 
 
@@ -657,8 +692,21 @@ def test_march_never_exits_back_into_the_hex_it_came_from(device):
     out = wp.zeros(1, dtype=wp.vec2, device=device)
     results = []
     for previous in (-1, first):
-        wp.launch(_exit_of, dim=1, inputs=[light.points, model.hexes, model.face_neighbors, second, wp.vec3(3.0, 1.5, 1.5),
-                                           ray_space((-1.0, 0.0, 0.0)), previous, out], device=device)
+        wp.launch(
+            _exit_of,
+            dim=1,
+            inputs=[
+                light.points,
+                model.hexes,
+                model.face_neighbors,
+                second,
+                wp.vec3(3.0, 1.5, 1.5),
+                ray_space((-1.0, 0.0, 0.0)),
+                previous,
+                out,
+            ],
+            device=device,
+        )
         results.append(out.numpy()[0].copy())
     t, face = results[0]
     assert t == pytest.approx(0.0, abs=1e-6) and model.face_neighbors.numpy()[second, int(face)] == first
@@ -696,7 +744,9 @@ def test_element_exit_matches_moller_trumbore_on_distorted_hexes(device, rng):
     mesh = build_hex_mesh([StructureCells(cells, np.zeros(3), 3.0, np.array([0.0, 0.0, 1.0]))])
     model = Model(mesh, device=device)
     rest = mesh.rest_positions[mesh.hexes[0]]
-    xi = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
+    xi = np.array(
+        [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float
+    )
     out = wp.zeros(1, dtype=wp.vec2, device=device)
     checked = 0
     for trial in range(60):
@@ -709,8 +759,12 @@ def test_element_exit_matches_moller_trumbore_on_distorted_hexes(device, rng):
         origin = (shape @ corners).astype(np.float32).astype(np.float64)
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
-        wp.launch(_exit_of, dim=1, inputs=[wp_points, model.hexes, model.face_neighbors, 0, wp.vec3(*origin),
-                                           ray_space(direction), -1, out], device=device)
+        wp.launch(
+            _exit_of,
+            dim=1,
+            inputs=[wp_points, model.hexes, model.face_neighbors, 0, wp.vec3(*origin), ray_space(direction), -1, out],
+            device=device,
+        )
         t, face = out.numpy()[0]
         want_t, want_face = _farthest_exit_reference(corners, origin, direction)
         assert want_t > 0.0
@@ -734,13 +788,21 @@ def test_cpu_march_split_between_threads_gives_the_same_depths(monkeypatch):
     light = LightTransport(model, [DirectionalLight((1.0, 0.2, -0.3), 1.0)])
     chunks = cpu_chunks(model.node_count, MIN_RAYS_PER_THREAD)
     assert len(chunks) == 3 and chunks[0][0] == 0
-    assert all(a + n == b for (a, n), (b, _) in zip(chunks[:-1], chunks[1:])) and sum(n for _, n in chunks) == model.node_count
+    assert (
+        all(a + n == b for (a, n), (b, _) in zip(chunks[:-1], chunks[1:]))
+        and sum(n for _, n in chunks) == model.node_count
+    )
     state = State(model, trans_fraction=np.linspace(0.3, 1.0, model.node_count))
     light.optical_depths(state, [0])
     threaded = light.optical_depth[0].numpy().copy()
     single = wp.zeros(model.node_count, dtype=wp.float64, device="cpu")
-    wp.launch(optics.march_optical_depth, dim=model.node_count, inputs=light.march_inputs(0) + [0],
-              outputs=[single] + light.march_outputs(0)[1:], device="cpu")
+    wp.launch(
+        optics.march_optical_depth,
+        dim=model.node_count,
+        inputs=light.march_inputs(0) + [0],
+        outputs=[single] + light.march_outputs(0)[1:],
+        device="cpu",
+    )
     assert threaded.max() > 10.0
     np.testing.assert_array_equal(threaded, single.numpy())
 

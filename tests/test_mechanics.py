@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from mechanics_helpers import body_force_load, post_model, solve, tip_displacement, top_face_load, with_rest_positions
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
 from lcewarp.kernels import linalg
@@ -16,8 +17,6 @@ from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
 from lcewarp.state import State
-
-from mechanics_helpers import body_force_load, post_model, solve, tip_displacement, top_face_load, with_rest_positions
 
 VARIANTS = {
     "model": Material(),  # Gent + ln^2 J, locking-free mean dilatation
@@ -36,8 +35,7 @@ def _random_state(model, rng, amplitude=0.3):
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_forces_and_stiffness_match_finite_differences(device, rng, variant):
-    model = post_model(device, 6.0, 9.0, 3.0, theta=55.0, phi=90.0, material=VARIANTS[variant],
-                       fixed=np.zeros((36, 3)))
+    model = post_model(device, 6.0, 9.0, 3.0, theta=55.0, phi=90.0, material=VARIANTS[variant], fixed=np.zeros((36, 3)))
     solver = EquilibriumSolver(model)
     state = _random_state(model, rng)
     x0 = state.positions.numpy()
@@ -151,8 +149,13 @@ def _free_cube_strain(device, director, cis, material):
 def test_free_activated_cube_contracts_along_director(device, theta, phi):
     material = Material()
     cis = 0.05
-    d = np.array([np.sin(np.radians(theta)) * np.cos(np.radians(phi)),
-                  np.sin(np.radians(theta)) * np.sin(np.radians(phi)), np.cos(np.radians(theta))])
+    d = np.array(
+        [
+            np.sin(np.radians(theta)) * np.cos(np.radians(phi)),
+            np.sin(np.radians(theta)) * np.sin(np.radians(phi)),
+            np.cos(np.radians(theta)),
+        ]
+    )
     E, J = _free_cube_strain(device, d, cis, material)
     Q = 1.5 * np.outer(d, d) - 0.5 * np.eye(3)
     expected = -(material.alpha * material.beta * cis / (2 * material.mu)) * Q
@@ -167,7 +170,9 @@ def test_free_activated_cube_contracts_along_director(device, theta, phi):
 
 def _cantilever_tip(device, voxel, load=0.05, material=None):
     model = post_model(device, 30.0, 150.0, voxel)
-    model = Model(model.mesh, material or Material(), device=device, external_force=top_face_load(model.mesh, [load, 0, 0]))
+    model = Model(
+        model.mesh, material or Material(), device=device, external_force=top_face_load(model.mesh, [load, 0, 0])
+    )
     state, _, report = solve(model)
     assert report.converged
     return tip_displacement(model, state)[0]
@@ -305,7 +310,9 @@ def test_locking_free_peer_problem_converges_under_refinement(device):
         voxel = 30.0 / n
         material = Material(Im=math.inf, volumetric="quadratic", alpha_ratio=0.0)
         post = post_model(device, 30.0, 150.0, voxel, material=material)
-        model = Model(post.mesh, material, device=device, external_force=body_force_load(post.mesh, voxel, [3.4e7 * 1e-12, 0, 0]))
+        model = Model(
+            post.mesh, material, device=device, external_force=body_force_load(post.mesh, voxel, [3.4e7 * 1e-12, 0, 0])
+        )
         state, _, _ = solve(model)
         tips.append(tip_displacement(model, state)[0])
     order = math.log2((tips[1] - tips[0]) / (tips[2] - tips[1]))
@@ -337,8 +344,11 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
     device = "cuda:0"
     model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
     x = model.mesh.rest_positions[:, 0]
-    state, solver, _ = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0),
-                             options=SolverOptions(stiffness_precision=precision))
+    state, solver, _ = solve(
+        model,
+        trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0),
+        options=SolverOptions(stiffness_precision=precision),
+    )
     solver.assemble_hessian(state.positions, state.trans_fraction)
     mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
     assert len(mg.levels) >= 3
@@ -352,8 +362,14 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
         results = []
         for k in (kernel, lanes):
             outs = [wp.clone(o) for o in outputs]
-            wp.launch(k, dim=(rows, linalg.ROW_LANES) if k is lanes else rows, inputs=inputs + [0], outputs=outs, device=device,
-                      block_dim=linalg.ROW_LANES if k is lanes else 256)
+            wp.launch(
+                k,
+                dim=(rows, linalg.ROW_LANES) if k is lanes else rows,
+                inputs=inputs + [0],
+                outputs=outs,
+                device=device,
+                block_dim=linalg.ROW_LANES if k is lanes else 256,
+            )
             results.append([o.numpy() for o in outs])
         for a, b in zip(*results):
             assert np.abs(a - b).max() <= rtol * max(np.abs(a).max(), 1e-300), kernel.key
@@ -365,23 +381,53 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
         e = vec(n)
         both(linalg.bsr_mv_free, linalg.bsr_mv_free_lanes, n, op[:3] + [e, op[3], op[4]], [vec(n)])
         both(linalg.residual_free, linalg.residual_free_lanes, n, op + [vec(n), e], [vec(n)])
-        both(linalg.chebyshev_step, linalg.chebyshev_step_lanes, n,
-             op + [vec(n), mg._inverse(k), wp.float64(0.3), wp.float64(0.7), e], [vec(n), vec(n)])
+        both(
+            linalg.chebyshev_step,
+            linalg.chebyshev_step_lanes,
+            n,
+            op + [vec(n), mg._inverse(k), wp.float64(0.3), wp.float64(0.7), e],
+            [vec(n), vec(n)],
+        )
         coarse = mg.levels[k + 1]
         cn = coarse.model.node_count
         both(linalg.restrict, linalg.restrict_lanes, cn, [*lv.restriction, vec(n), coarse.model.fixed], [vec(cn)])
     for k in range(2, len(mg.levels)):  # the coarse operators from the blocks of the level above
         fine, lv = mg.levels[k - 1], mg.levels[k]
         n = lv.model.node_count
-        both(linalg.galerkin_rows, linalg.galerkin_rows_lanes, n,
-             [*fine.restriction, fine.model.row_length, fine.model.columns, fine.values, fine.model.fixed, fine.parents, fine.weights,
-              lv.model.fixed, lv.row_length, lv.columns], [wp.zeros_like(lv.values)],
-             rtol=1e-12 if precision == "float64" else 2e-5)  # float32 blocks summed in another order
-        both(linalg.mirror_lower_blocks, linalg.mirror_lower_blocks_lanes, n, [lv.row_length, lv.columns, lv.transpose],
-             [wp.clone(lv.values)])
+        both(
+            linalg.galerkin_rows,
+            linalg.galerkin_rows_lanes,
+            n,
+            [
+                *fine.restriction,
+                fine.model.row_length,
+                fine.model.columns,
+                fine.values,
+                fine.model.fixed,
+                fine.parents,
+                fine.weights,
+                lv.model.fixed,
+                lv.row_length,
+                lv.columns,
+            ],
+            [wp.zeros_like(lv.values)],
+            rtol=1e-12 if precision == "float64" else 2e-5,
+        )  # float32 blocks summed in another order
+        both(
+            linalg.mirror_lower_blocks,
+            linalg.mirror_lower_blocks_lanes,
+            n,
+            [lv.row_length, lv.columns, lv.transpose],
+            [wp.clone(lv.values)],
+        )
     last = mg.levels[-1].model
-    both(linalg.dense_block_solve, linalg.dense_block_solve_lanes, last.node_count,
-         [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node], [vec(last.node_count)])
+    both(
+        linalg.dense_block_solve,
+        linalg.dense_block_solve_lanes,
+        last.node_count,
+        [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node],
+        [vec(last.node_count)],
+    )
 
 
 def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
@@ -396,12 +442,19 @@ def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
     m = model
     results = []
     every = wp.array(np.arange(m.element_count, dtype=np.int32), device=device)
-    for kernel, dim, first in ((hex8.element_stiffness, m.element_count * 36, []),
-                               (stiffness_cpu.element_stiffness_per_element, m.element_count, [every])):
+    for kernel, dim, first in (
+        (hex8.element_stiffness, m.element_count * 36, []),
+        (stiffness_cpu.element_stiffness_per_element, m.element_count, [every]),
+    ):
         for dtype in (wp.mat33d, wp.mat33f):
             values = wp.zeros(solver.values.shape[0], dtype=dtype, device=device)
-            wp.launch(kernel, dim=dim, inputs=first + [m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
-                      outputs=[values], device=device)
+            wp.launch(
+                kernel,
+                dim=dim,
+                inputs=first + [m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+                outputs=[values],
+                device=device,
+            )
             results.append(values.numpy().astype(np.float64))
     scale = np.abs(results[0]).max()
     assert scale > 0
@@ -420,8 +473,12 @@ def test_multigrid_prolongation_is_trilinear_interpolation_on_every_level():
     cells = np.zeros((5, 3, 7), dtype=bool)
     cells[:, :, :2] = True
     cells[:2, :, :] = True
-    mesh = build_hex_mesh([StructureCells(cells, np.array([1.0, -2.0, 0.0]), 3.0, np.array([0.0, 0.0, 1.0]), clamp="base"),
-                           post_structure("square", 8.0, 24.0, 2.0, center=(40.0, 0.0))])
+    mesh = build_hex_mesh(
+        [
+            StructureCells(cells, np.array([1.0, -2.0, 0.0]), 3.0, np.array([0.0, 0.0, 1.0]), clamp="base"),
+            post_structure("square", 8.0, 24.0, 2.0, center=(40.0, 0.0)),
+        ]
+    )
     fixed = np.repeat(mesh.clamped[:, None], 3, axis=1)
     levels = 0
     while np.diff(mesh.node_offsets).max() > 20:
@@ -464,7 +521,10 @@ def test_multigrid_preconditioner_solves_the_same_systems_in_fewer_iterations(de
     assert iterations[1] < 0.25 * iterations[0]
     mg = solver.multigrid
     assert len(mg.level_sizes) >= 2
-    u, v = (wp.array(rng.standard_normal((model.node_count, 3)) * (1 - model.fixed_mask), dtype=wp.vec3d, device=device) for _ in range(2))
+    u, v = (
+        wp.array(rng.standard_normal((model.node_count, 3)) * (1 - model.fixed_mask), dtype=wp.vec3d, device=device)
+        for _ in range(2)
+    )
     Mu, Mv = wp.zeros_like(u), wp.zeros_like(v)
     mg.apply(u, Mu)
     mg.apply(v, Mv)
@@ -485,7 +545,9 @@ def test_multigrid_vcycle_is_symmetric_positive_definite_with_several_levels(dev
     mg = MultigridPreconditioner(solver, max_coarse_nodes=20)
     assert len(mg.level_sizes) >= 4
     free = 1 - model.fixed_mask
-    u, v = (wp.array(rng.standard_normal((model.node_count, 3)) * free, dtype=wp.vec3d, device=device) for _ in range(2))
+    u, v = (
+        wp.array(rng.standard_normal((model.node_count, 3)) * free, dtype=wp.vec3d, device=device) for _ in range(2)
+    )
     Mu, Mv = wp.zeros_like(u), wp.zeros_like(v)
     mg.apply(u, Mu)
     mg.apply(v, Mv)
@@ -505,7 +567,7 @@ def _dense_bsr(row_length, columns, values, n):
     A = np.zeros((3 * n, 3 * n))
     stored, rows = stored_blocks(row_length)
     for b, i in zip(stored, rows):
-        A[3 * i:3 * i + 3, 3 * columns[b]:3 * columns[b] + 3] = values[b]
+        A[3 * i : 3 * i + 3, 3 * columns[b] : 3 * columns[b] + 3] = values[b]
     return A
 
 
@@ -566,13 +628,30 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     rng = np.random.default_rng(3)
     r = rng.standard_normal((N, 3)) * free_f.reshape(N, 3)
     restricted = wp.zeros(Nc, dtype=wp.vec3d, device=device)
-    wp.launch(linalg.restrict, dim=Nc, inputs=[*mg.levels[0].restriction, wp.array(r, dtype=wp.vec3d, device=device),
-                                                coarse.model.fixed, 0], outputs=[restricted], device=device)
+    wp.launch(
+        linalg.restrict,
+        dim=Nc,
+        inputs=[*mg.levels[0].restriction, wp.array(r, dtype=wp.vec3d, device=device), coarse.model.fixed, 0],
+        outputs=[restricted],
+        device=device,
+    )
     np.testing.assert_allclose(restricted.numpy().reshape(-1), P.T @ r.reshape(-1), rtol=1e-12, atol=1e-12)
     ec = rng.standard_normal((Nc, 3)) * free_c.reshape(Nc, 3)
     prolonged = wp.zeros(N, dtype=wp.vec3d, device=device)
-    wp.launch(linalg.prolong_add, dim=N, inputs=[wp.array(ec, dtype=wp.vec3d, device=device), mg.levels[0].parents,
-                                                  mg.levels[0].weights, model.fixed, prolonged, 0], outputs=[prolonged], device=device)
+    wp.launch(
+        linalg.prolong_add,
+        dim=N,
+        inputs=[
+            wp.array(ec, dtype=wp.vec3d, device=device),
+            mg.levels[0].parents,
+            mg.levels[0].weights,
+            model.fixed,
+            prolonged,
+            0,
+        ],
+        outputs=[prolonged],
+        device=device,
+    )
     np.testing.assert_allclose(prolonged.numpy().reshape(-1), P @ ec.reshape(-1), rtol=1e-12, atol=1e-12)
     # The block-Jacobi inverse follows too.
     i = int(np.nonzero(free_c.reshape(-1, 3).all(axis=1))[0][0])
@@ -605,7 +684,9 @@ def test_multigrid_newton_solve_matches_jacobi(device):
     for pc in ("jacobi", "multigrid"):
         model = post_model(device, 12.0, 60.0, 3.0, material=material)
         x = model.mesh.rest_positions[:, 0]
-        state, _, report = solve(model, trans_fraction=np.where(x > 3.0, 0.2, 1.0), options=SolverOptions(preconditioner=pc, rtol=1e-9))
+        state, _, report = solve(
+            model, trans_fraction=np.where(x > 3.0, 0.2, 1.0), options=SolverOptions(preconditioner=pc, rtol=1e-9)
+        )
         assert report.converged
         results.append(state.positions.numpy())
     assert np.abs(results[0] - results[1]).max() < 1e-6
@@ -651,7 +732,9 @@ def test_cpu_row_kernels_split_between_threads_give_the_same_solve(monkeypatch):
         monkeypatch.setattr(device, "MIN_ROWS_PER_THREAD", 256)
         model = post_model("cpu", 12.0, 96.0, 3.0)
         x = model.mesh.rest_positions[:, 0]
-        state, solver, report = solve(model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0), options=SolverOptions(rtol=1e-8))
+        state, solver, report = solve(
+            model, trans_fraction=np.where(x > x.max() - 3.5, 0.4, 1.0), options=SolverOptions(rtol=1e-8)
+        )
         assert solver.multigrid is not None
         results.append((state.positions.numpy().copy(), report.newton_iterations, report.cg_iterations))
     assert model.node_count >= 3 * 256
@@ -729,13 +812,21 @@ def test_block_reductions_match_the_sums(device, rng, n):
     r, z = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
     R, Z = (wp.array(a, dtype=wp.vec3d, device=device) for a in (r, z))
     blocks = (n + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
-    for kernel, dim, block_dim in ((linalg.residual_dots_tiled, blocks * linalg.DOT_BLOCK, linalg.DOT_BLOCK),
-                                   (linalg.residual_dots_serial, n, 256)):
+    for kernel, dim, block_dim in (
+        (linalg.residual_dots_tiled, blocks * linalg.DOT_BLOCK, linalg.DOT_BLOCK),
+        (linalg.residual_dots_serial, n, 256),
+    ):
         rz, rr = wp.zeros(1, dtype=wp.float64, device=device), wp.zeros(1, dtype=wp.float64, device=device)
         wp.launch(kernel, dim=dim, inputs=[R, Z], outputs=[rz, rr], block_dim=block_dim, device=device)
         assert rz.numpy()[0] == pytest.approx((r * z).sum(), rel=1e-12, abs=1e-12)
         assert rr.numpy()[0] == pytest.approx((r * r).sum(), rel=1e-12)
     out = wp.zeros(1, dtype=wp.float64, device=device)
-    wp.launch(linalg.dot_tiled, dim=blocks * linalg.DOT_BLOCK, inputs=[R, Z], outputs=[out], block_dim=linalg.DOT_BLOCK,
-              device=device)
+    wp.launch(
+        linalg.dot_tiled,
+        dim=blocks * linalg.DOT_BLOCK,
+        inputs=[R, Z],
+        outputs=[out],
+        block_dim=linalg.DOT_BLOCK,
+        device=device,
+    )
     assert out.numpy()[0] == pytest.approx((r * z).sum(), rel=1e-12, abs=1e-12)

@@ -242,7 +242,9 @@ def test_usdc_by_extension_with_stride(two_posts, tmp_path):
     mesh = _meshes(stage)[0]
     assert mesh.GetPointsAttr().GetTimeSamples() == codes
     surface_node = np.array(mesh.GetPrim().GetAttribute("lcewarp:surfaceNode").Get())
-    np.testing.assert_array_equal(np.array(mesh.GetPointsAttr().Get(codes[-1])), data["surface_positions"][codes[-1], surface_node])
+    np.testing.assert_array_equal(
+        np.array(mesh.GetPointsAttr().Get(codes[-1])), data["surface_positions"][codes[-1], surface_node]
+    )
 
 
 def test_stage_writer_streams_with_incremental_saves_and_skips_lost_frames(two_posts, tmp_path):

@@ -11,7 +11,13 @@ from lcewarp.simulation import Simulation
 
 
 def tiny_scene(name="tiny", duration=12.0, **output):
-    out = {"frame_every": 2.0, "fields": ["trans_fraction", "intensity", "positions"], "usd": False, "xdmf": False, "plots": False}
+    out = {
+        "frame_every": 2.0,
+        "fields": ["trans_fraction", "intensity", "positions"],
+        "usd": False,
+        "xdmf": False,
+        "plots": False,
+    }
     out.update(output)
     return {
         "simulation": {"name": name, "duration": duration, "dt": 2.0, "voxel": 3.0, "device": "cpu"},

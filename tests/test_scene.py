@@ -7,7 +7,11 @@ import pytest
 from lcewarp.scene import SceneError, load_scene, scene_to_toml
 
 # Every scene file (sweep tables under scenes/sweeps are not scenes: tests/test_sweep.py checks them).
-SCENES = sorted(p for p in (Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml") if "sweeps" not in p.parts and "invalid" not in p.parts)
+SCENES = sorted(
+    p
+    for p in (Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml")
+    if "sweeps" not in p.parts and "invalid" not in p.parts
+)
 
 
 def minimal(**sections):
@@ -73,8 +77,10 @@ def test_bad_scenes_fail_with_a_named_field(sections, needle):
 
 
 def test_overrides_set_nested_values_and_list_items():
-    s = load_scene(minimal(), ["simulation.dt=0.5", "lights.0.intensity=42.1", "structures.0.director.theta=45",
-                               'simulation.name="renamed"'])
+    s = load_scene(
+        minimal(),
+        ["simulation.dt=0.5", "lights.0.intensity=42.1", "structures.0.director.theta=45", 'simulation.name="renamed"'],
+    )
     assert s.simulation.dt == 0.5 and s.lights[0].intensity == 42.1
     assert s.structures[0].director.theta == 45 and s.simulation.name == "renamed"
     with pytest.raises(SceneError, match="KEY=VALUE"):
@@ -116,8 +122,11 @@ def test_more_malformed_scenes_fail_early():
 def test_a_mesh_beyond_device_memory_is_refused_before_voxelizing():
     from lcewarp.runner import build, estimated_hexes
 
-    scene = load_scene(minimal(simulation={"voxel": 0.01, "device": "cpu"},
-                               structures=[{"type": "post", "size": 30.0, "height": 150.0}]))
+    scene = load_scene(
+        minimal(
+            simulation={"voxel": 0.01, "device": "cpu"}, structures=[{"type": "post", "size": 30.0, "height": 150.0}]
+        )
+    )
     assert estimated_hexes(scene) > 1e11
     with pytest.raises(SceneError, match="GiB"):
         build(scene, "cpu")
@@ -127,8 +136,10 @@ def test_files_named_by_a_scene_are_relative_to_it(tmp_path):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "centres.csv").write_text("x,y\n0,0\n100,0\n")
     scene = tmp_path / "sub" / "custom.toml"
-    scene.write_text('[[structures]]\ntype = "array"\nlayout = "custom"\nfile = "centres.csv"\n'
-                     'post = { size = 12.0, height = 30.0 }\n')
+    scene.write_text(
+        '[[structures]]\ntype = "array"\nlayout = "custom"\nfile = "centres.csv"\n'
+        "post = { size = 12.0, height = 30.0 }\n"
+    )
     s = load_scene(scene)
     assert Path(s.structures[0].file) == (tmp_path / "sub" / "centres.csv").resolve()
     assert len(s.structure_names()) == 2

@@ -18,18 +18,24 @@ V = 3.0  # um voxel of these tests
 
 
 def scene_with(*structures, voxel=V):
-    return {"simulation": {"voxel": voxel, "device": "cpu"}, "structures": list(structures),
-            "lights": [{"direction": [0.0, 0.0, -1.0]}]}
+    return {
+        "simulation": {"voxel": voxel, "device": "cpu"},
+        "structures": list(structures),
+        "lights": [{"direction": [0.0, 0.0, -1.0]}],
+    }
 
 
 # -- outlines ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("shape,area", [
-    ("X", 2 * (60.0 * 12.0) - 12.0**2),  # two 60 um bars crossing: the centre square counted once
-    ("T", 60.0 * 12.0 + (30.0 - 6.0) * 12.0),  # crossbar + the stem below it
-    ("L", 2 * 30.0 * 12.0),  # mitred: the outer corner square completes the arms exactly
-])
+@pytest.mark.parametrize(
+    "shape,area",
+    [
+        ("X", 2 * (60.0 * 12.0) - 12.0**2),  # two 60 um bars crossing: the centre square counted once
+        ("T", 60.0 * 12.0 + (30.0 - 6.0) * 12.0),  # crossbar + the stem below it
+        ("L", 2 * 30.0 * 12.0),  # mitred: the outer corner square completes the arms exactly
+    ],
+)
 def test_axis_aligned_outlines_have_their_exact_area(shape, area):
     """Arms 30 um long and 12 um wide at 3 um voxels: cell boundaries fall on every edge, so the
     cells must tile the outline exactly; nz = thickness / voxel."""
@@ -69,12 +75,15 @@ def _expected_fixed(mesh, s, point, radius):
     return d <= radius + 1e-9
 
 
-@pytest.mark.parametrize("anchor,point", [
-    ("joint", lambda c, R: [c[0], c[1], 0.0]),
-    ("centre", lambda c, R: [c[0], c[1], 0.0]),  # a right-angled X: centroid = joint
-    ("arm_end", lambda c, R: [c[0] + 30.0 * R[0, 1], c[1] + 30.0 * R[1, 1], 0.0]),  # arm 1: at joint_angle = 90 deg
-    ((6.0, -3.0, 3.0), lambda c, R: [*(np.asarray(c) + R @ [6.0, -3.0]), 3.0]),  # structure-frame (u, v, w)
-])
+@pytest.mark.parametrize(
+    "anchor,point",
+    [
+        ("joint", lambda c, R: [c[0], c[1], 0.0]),
+        ("centre", lambda c, R: [c[0], c[1], 0.0]),  # a right-angled X: centroid = joint
+        ("arm_end", lambda c, R: [c[0] + 30.0 * R[0, 1], c[1] + 30.0 * R[1, 1], 0.0]),  # arm 1: at joint_angle = 90 deg
+        ((6.0, -3.0, 3.0), lambda c, R: [*(np.asarray(c) + R @ [6.0, -3.0]), 3.0]),  # structure-frame (u, v, w)
+    ],
+)
 def test_anchor_fixes_exactly_the_nodes_within_its_radius(anchor, point):
     c, rot = (12.0, -7.0), 30.0
     a = np.radians(rot)
@@ -83,10 +92,12 @@ def test_anchor_fixes_exactly_the_nodes_within_its_radius(anchor, point):
     arm = 1 if anchor == "arm_end" else 0
     st = jointed_structure(shape, V, (1.0, 0.0, 0.0), anchor=anchor, anchor_radius=5.0, anchor_arm=arm, name="x")
     assert np.allclose(st.anchor_point, point(c, R))
-    post = StructureCells(*post_cells("square", 6.0, 9.0, V, center=(-60.0, 0.0)), V, np.array([0.0, 0.0, 1.0]), "base", "p")
+    post = StructureCells(
+        *post_cells("square", 6.0, 9.0, V, center=(-60.0, 0.0)), V, np.array([0.0, 0.0, 1.0]), "base", "p"
+    )
     mesh = build_hex_mesh([post, st])
     want = _expected_fixed(mesh, 1, st.anchor_point, 5.0)
-    got = mesh.clamped[mesh.node_offsets[1]:]
+    got = mesh.clamped[mesh.node_offsets[1] :]
     assert 0 < want.sum() < len(want) and np.array_equal(got, want)
     # The post beside it keeps its base clamp: the nodes at z = 0, and only those.
     base = mesh.clamped[: mesh.node_offsets[1]]
@@ -99,8 +110,19 @@ def test_anchor_that_holds_no_node_is_an_error():
     with pytest.raises(ValueError, match="no node lies within"):
         jointed_structure(shape, V, (1.0, 0.0, 0.0), anchor="centre", anchor_radius=2.0)
     with pytest.raises(SceneError, match=r"structures\[0\]\.anchor: no node lies within"):
-        load_scene(scene_with({"type": "jointed", "shape": "V", "arm_length": 60.0, "width": 12.0, "thickness": 6.0,
-                               "anchor": "centre", "anchor_radius": 2.0}))
+        load_scene(
+            scene_with(
+                {
+                    "type": "jointed",
+                    "shape": "V",
+                    "arm_length": 60.0,
+                    "width": 12.0,
+                    "thickness": 6.0,
+                    "anchor": "centre",
+                    "anchor_radius": 2.0,
+                }
+            )
+        )
     # One node (a 1 um sphere round a grid corner) pins a point: the shape could still turn about it.
     with pytest.raises(ValueError, match=r"1 face-connected piece\(s\) .* not held by the anchor"):
         jointed_structure(JointedShape("X", 30.0, 12.0, 9.0), V, (1.0, 0.0, 0.0), anchor="joint", anchor_radius=1.0)
@@ -156,7 +178,9 @@ def test_box_from_trimesh_equals_the_built_in_square_post(tmp_path):
     # Through a scene: a mesh structure, placed at a centre, builds the same hex mesh as the post.
     ply = tmp_path / "box.ply"
     trimesh.creation.box(extents=(150.0, 30.0, 30.0)).export(ply)  # lying along x: stood up by the rotation
-    from_file = load_scene(scene_with({"type": "mesh", "file": str(ply), "rotate": [0.0, 90.0, 0.0], "center": [40.0, 10.0]}))
+    from_file = load_scene(
+        scene_with({"type": "mesh", "file": str(ply), "rotate": [0.0, 90.0, 0.0], "center": [40.0, 10.0]})
+    )
     post = load_scene(scene_with({"type": "post", "size": 30.0, "height": 150.0, "center": [40.0, 10.0]}))
     a, b = build_hex_mesh(structures_from_scene(from_file)[0]), build_hex_mesh(structures_from_scene(post)[0])
     assert np.allclose(a.rest_positions, b.rest_positions) and np.array_equal(a.hexes, b.hexes)
@@ -194,23 +218,33 @@ def test_mesh_file_errors_name_the_field(tmp_path):
     with pytest.raises(SceneError, match=r"structures\[0\]\.file: .*is not watertight"):
         load_scene(scene_with({"type": "mesh", "file": str(opened)}))
     closed = _export(box, tmp_path / "box.stl")
-    with pytest.raises(SceneError, match=r"structures\[0\]\.file: the mesh .* is smaller than a voxel .* along x, y, z"):
+    with pytest.raises(
+        SceneError, match=r"structures\[0\]\.file: the mesh .* is smaller than a voxel .* along x, y, z"
+    ):
         load_scene(scene_with({"type": "mesh", "file": str(closed), "scale": 0.05}))
     with pytest.raises(SceneError, match=r"structures\[0\]\.file: mesh file .* does not exist"):
         load_scene(scene_with({"type": "mesh", "file": str(tmp_path / "nope.stl")}))
     with pytest.raises(SceneError, match="clamp = 'anchor' needs anchor"):
         load_scene(scene_with({"type": "mesh", "file": str(closed), "clamp": "anchor"}))
     # A second body hovering above the first: nothing holds it.
-    two = trimesh.util.concatenate([box, trimesh.creation.box(extents=(12.0, 12.0, 12.0)).apply_translation([0.0, 0.0, 40.0])])
+    two = trimesh.util.concatenate(
+        [box, trimesh.creation.box(extents=(12.0, 12.0, 12.0)).apply_translation([0.0, 0.0, 40.0])]
+    )
     floating = _export(two, tmp_path / "two.stl")
-    with pytest.raises(SceneError, match=r"structures\[0\]\.clamp: 1 face-connected piece\(s\) .* do not reach the clamp plane"):
+    with pytest.raises(
+        SceneError, match=r"structures\[0\]\.clamp: 1 face-connected piece\(s\) .* do not reach the clamp plane"
+    ):
         load_scene(scene_with({"type": "mesh", "file": str(floating)}))
     with pytest.raises(SceneError, match=r"structures\[0\] and structures\[1\] overlap"):
-        load_scene(scene_with({"type": "mesh", "file": str(closed)}, {"type": "post", "size": 12.0, "center": [20.0, 0.0]}))
+        load_scene(
+            scene_with({"type": "mesh", "file": str(closed)}, {"type": "post", "size": 12.0, "center": [20.0, 0.0]})
+        )
 
 
 def test_mesh_anchor_fixes_the_nodes_within_its_radius(tmp_path):
     path = _export(trimesh.creation.box(extents=(30.0, 12.0, 9.0)), tmp_path / "bar.stl")
-    st = mesh_structure(path, V, (1.0, 0.0, 0.0), center=(5.0, 0.0), clamp="anchor", anchor=(-10.0, 0.0, 0.0), anchor_radius=4.0)
+    st = mesh_structure(
+        path, V, (1.0, 0.0, 0.0), center=(5.0, 0.0), clamp="anchor", anchor=(-10.0, 0.0, 0.0), anchor_radius=4.0
+    )
     mesh = build_hex_mesh([st])
     assert np.array_equal(mesh.clamped, _expected_fixed(mesh, 0, (-10.0, 0.0, 0.0), 4.0)) and mesh.clamped.sum() > 0

@@ -61,7 +61,9 @@ def write_sweep(folder, body, name="tiny-sweep"):
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "tiny.toml").write_text(TINY_SCENE)
     path = folder / f"{name}.toml"
-    path.write_text(f'scene = "tiny.toml"\n\n[output]\ndir = "{(folder / "out").as_posix()}"\n\n' + textwrap.dedent(body))
+    path.write_text(
+        f'scene = "tiny.toml"\n\n[output]\ndir = "{(folder / "out").as_posix()}"\n\n' + textwrap.dedent(body)
+    )
     return path
 
 
@@ -86,7 +88,10 @@ mode = "list"
 
 def one_by_one(sweep):
     """The sweep's runs done one after another in this process, without files."""
-    return {r.name: lcewarp.run(sweep.scene_path, overrides=list(r.overrides), device="cpu", write_files=False) for r in sweep.runs}
+    return {
+        r.name: lcewarp.run(sweep.scene_path, overrides=list(r.overrides), device="cpu", write_files=False)
+        for r in sweep.runs
+    }
 
 
 def assert_same_as(sweep, reference):
@@ -104,7 +109,10 @@ def client():
     """Two single-threaded worker processes, shared by the tests that inject faults."""
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, Client(cluster) as c:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
+        Client(cluster) as c,
+    ):
         yield c
 
 
@@ -148,7 +156,10 @@ def test_sweep_on_two_workers_equals_the_runs_one_by_one(finished):
         assert max_tip[k] == magnitude.max() and np.array_equal(final_tip[k], ref.tip[-1, 0])
         assert max_twist[k] == np.abs(ref.twist[:, 0]).max()
         row = rows[name]
-        assert row["status"] == "ran" and float(row["lights.0.intensity"]) == intensity[k] == sweep.runs[k].values["lights.0.intensity"]
+        assert (
+            row["status"] == "ran"
+            and float(row["lights.0.intensity"]) == intensity[k] == sweep.runs[k].values["lights.0.intensity"]
+        )
         assert float(row["max_tip_time_s"]) == ref.time[magnitude.argmax()]
         assert float(row["max_tip_um"]) == pytest.approx(magnitude.max(), rel=1e-8)
         assert float(row["wall_time_s"]) > 0 and row["attempts"] == "1" and row["error"] == ""
@@ -170,7 +181,9 @@ def test_restarting_a_finished_sweep_does_no_work(finished, client, monkeypatch,
     # Also when handed a live client: count what reaches it.
     submissions = []
     original = type(client).submit
-    monkeypatch.setattr(type(client), "submit", lambda self, *a, **k: submissions.append(k.get("key")) or original(self, *a, **k))
+    monkeypatch.setattr(
+        type(client), "submit", lambda self, *a, **k: submissions.append(k.get("key")) or original(self, *a, **k)
+    )
     again = run_sweep(path, client=client, progress=False)
     assert submissions == [] and set(again.statuses.values()) == {"reused"}
     with open(again.files["csv"]) as f:
@@ -333,20 +346,40 @@ def test_gpu_workers_are_pinned_one_gpu_each(monkeypatch):
 
 BAD = [
     ('sceen = "tiny.toml"\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n', ["sceen", "Extra inputs"]),
-    ("[sweep]\nmode = \"grid\"\n[sweep.parameters]\n", ["sweep.parameters", "at least 1"]),
-    ("[sweep]\nmode = \"zigzag\"\n[sweep.parameters]\n\"lights.0.intensity\" = [1.0]\n", ["sweep.mode", "'grid' or 'list'"]),
-    ("[sweep]\nmode = \"list\"\n[sweep.parameters]\n\"lights.0.intensity\" = [1.0, 2.0]\n\"simulation.dt\" = [1.0]\n",
-     ["one length", "lights.0.intensity: 2, simulation.dt: 1"]),
+    ('[sweep]\nmode = "grid"\n[sweep.parameters]\n', ["sweep.parameters", "at least 1"]),
+    (
+        '[sweep]\nmode = "zigzag"\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n',
+        ["sweep.mode", "'grid' or 'list'"],
+    ),
+    (
+        '[sweep]\nmode = "list"\n[sweep.parameters]\n"lights.0.intensity" = [1.0, 2.0]\n"simulation.dt" = [1.0]\n',
+        ["one length", "lights.0.intensity: 2, simulation.dt: 1"],
+    ),
     ('[sweep.parameters]\n"simulation.name" = ["a", "b"]\n', ["simulation.name", "name_template"]),
     ('[sweep.parameters]\n"lights..0" = [1.0]\n', ["not a dotted scene key"]),
     ('[sweep.parameters]\n"lights.0.intensity" = [1.0, 2.0, 1.0]\n', ["'lights.0.intensity' repeats the value(s) 1.0"]),
-    ('[sweep]\nname_template = "{sweep}-{intensity}"\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n', ["unknown placeholder {intensity}"]),
-    ('[sweep]\nname_template = "{sweep}"\n[sweep.parameters]\n"lights.0.intensity" = [1.0, 2.0]\n', ["both named 'tiny-sweep'"]),
-    ('[sweep]\nfixed = ["simulation.dt"]\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n', ["sweep.fixed", "expected KEY=VALUE"]),
+    (
+        '[sweep]\nname_template = "{sweep}-{intensity}"\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n',
+        ["unknown placeholder {intensity}"],
+    ),
+    (
+        '[sweep]\nname_template = "{sweep}"\n[sweep.parameters]\n"lights.0.intensity" = [1.0, 2.0]\n',
+        ["both named 'tiny-sweep'"],
+    ),
+    (
+        '[sweep]\nfixed = ["simulation.dt"]\n[sweep.parameters]\n"lights.0.intensity" = [1.0]\n',
+        ["sweep.fixed", "expected KEY=VALUE"],
+    ),
     # Bad values fail in the expanded run's scene, naming the run, its values and the field.
-    ('[sweep.parameters]\n"lights.0.intensity" = [10.0, -1.0]\n',
-     ["1 of 2 run(s)", "run tiny-sweep__lights.0.intensity_-1.0 (lights.0.intensity = -1.0)", "lights[0].intensity = -1.0",
-      "greater than or equal to 0"]),
+    (
+        '[sweep.parameters]\n"lights.0.intensity" = [10.0, -1.0]\n',
+        [
+            "1 of 2 run(s)",
+            "run tiny-sweep__lights.0.intensity_-1.0 (lights.0.intensity = -1.0)",
+            "lights[0].intensity = -1.0",
+            "greater than or equal to 0",
+        ],
+    ),
     ('[sweep.parameters]\n"lights.3.intensity" = [10.0]\n', ["lights.3.intensity = 10.0", "index 3 is out of range"]),
     ('[sweep.parameters]\n"lights.0.intensty" = [10.0]\n', ["lights[0].intensty", "Extra inputs"]),
     ('[sweep.parameters]\n"simulation.dt" = [1.0, 20.0]\n', ["simulation.dt = 20.0", "must not exceed duration"]),
@@ -416,11 +449,23 @@ def test_shipped_sweeps_expand_to_the_study_series():
 
     folder = Path(__file__).resolve().parents[1] / "scenes" / "sweeps"
     intensity = load_sweep(folder / "intensity-series.toml")
-    assert [r.values["lights.0.intensity"] for r in intensity.runs] == [1.0, 2.5, 4.8, 9.0, 12.6, 15.8, 24.8, 42.1, 66.2, 90.0, 103.8, 115.0]
+    assert [r.values["lights.0.intensity"] for r in intensity.runs] == [
+        1.0,
+        2.5,
+        4.8,
+        9.0,
+        12.6,
+        15.8,
+        24.8,
+        42.1,
+        66.2,
+        90.0,
+        103.8,
+        115.0,
+    ]
     assert intensity.runs[5].name == "intensity-series__lights.0.intensity_15.8"
     assert intensity.scene_path.name == "intensity-series.toml"
     tilt = load_sweep(folder / "director-tilt.toml")
     assert [r.name for r in tilt.runs] == [f"director-tilt__theta{t}deg" for t in ("45.0", "52.0", "55.0", "60.0")]
     temperature = load_sweep(folder / "temperature.toml")
     assert [r.values["simulation.temperature"] for r in temperature.runs] == [65.0, 85.0, 105.0]
-

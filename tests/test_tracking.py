@@ -143,8 +143,12 @@ def run_cli(argv):
 
 def square_outline_xy(center, half_edge, rotation_deg, n_per_edge=40):
     t = np.linspace(-half_edge, half_edge, n_per_edge, endpoint=False)
-    edges = [np.column_stack([t, np.full_like(t, -half_edge)]), np.column_stack([np.full_like(t, half_edge), t]),
-             np.column_stack([-t, np.full_like(t, half_edge)]), np.column_stack([np.full_like(t, -half_edge), -t])]
+    edges = [
+        np.column_stack([t, np.full_like(t, -half_edge)]),
+        np.column_stack([np.full_like(t, half_edge), t]),
+        np.column_stack([-t, np.full_like(t, half_edge)]),
+        np.column_stack([np.full_like(t, -half_edge), -t]),
+    ]
     local = np.concatenate(edges)
     theta = math.radians(rotation_deg)
     rotation = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
@@ -218,7 +222,9 @@ def test_square_translating_and_rotating_with_noise_blur_and_uneven_illumination
     np.testing.assert_allclose(result.tip[:, 0, 1], expected_tip_y, atol=2 * POSITION_TOLERANCE_PX * um_per_px)
     np.testing.assert_array_equal(result.tip[:, 0, 2], 0.0)
     np.testing.assert_allclose(result.time, np.arange(n_frames) / fps)
-    np.testing.assert_allclose(result.rest_centers[0], [truth[0, 0, 0] * um_per_px, -truth[0, 0, 1] * um_per_px], atol=0.3 * um_per_px)
+    np.testing.assert_allclose(
+        result.rest_centers[0], [truth[0, 0, 0] * um_per_px, -truth[0, 0, 1] * um_per_px], atol=0.3 * um_per_px
+    )
     np.testing.assert_allclose(result.size_um[:, 0], 28.0 * um_per_px, rtol=0.02)
 
 
@@ -269,7 +275,9 @@ def test_missing_post_is_marked_lost_and_keeps_its_number():
     empty_frame = 11
     motions = [
         lambda f: None if f == empty_frame else ("square", 40.0 + 0.3 * f, 50.0, 13.0, 1.0 * f),
-        lambda f: None if f in vanished or f == empty_frame else ("square", 105.0 - 0.2 * f, 70.0 + 0.25 * f, 13.0, -1.0 * f),
+        lambda f: (
+            None if f in vanished or f == empty_frame else ("square", 105.0 - 0.2 * f, 70.0 + 0.25 * f, 13.0, -1.0 * f)
+        ),
     ]
     frames, truth = render_video((120, 150), motions, n_frames, seed=5, noise=0.02, blur_px=1.5)
     result = tracking.track_posts(frames, tracking.TrackParameters(um_per_px=1.0, fps=1.0))
@@ -334,7 +342,26 @@ def test_tiff_stack_through_track_command_writes_the_simulation_layout(tmp_path)
     output, plot = tmp_path / "posts_track.h5", tmp_path / "posts_track.png"
     um_per_px, fps = 0.8, 20.0
 
-    assert run_cli(["track", video, "--post", "square", "--um-per-px", um_per_px, "--fps", fps, "-o", output, "--plot", plot, "-q"]) == 0
+    assert (
+        run_cli(
+            [
+                "track",
+                video,
+                "--post",
+                "square",
+                "--um-per-px",
+                um_per_px,
+                "--fps",
+                fps,
+                "-o",
+                output,
+                "--plot",
+                plot,
+                "-q",
+            ]
+        )
+        == 0
+    )
 
     assert plot.stat().st_size > 1000
     with h5py.File(output, "r") as h5:
@@ -367,7 +394,12 @@ def test_png_folder_is_read_in_natural_order_and_roi_keeps_full_frame_coordinate
         iio.imwrite(folder / f"frame_{index}.png", frame)  # frame_10 must come after frame_9
     output = tmp_path / "roi.h5"
     # ROI around the right post only.
-    assert run_cli(["track", folder, "--um-per-px", 1, "--fps", 1, "--roi", 70, 20, 70, 80, "-o", output, "--no-plot", "-q"]) == 0
+    assert (
+        run_cli(
+            ["track", folder, "--um-per-px", 1, "--fps", 1, "--roi", 70, 20, 70, 80, "-o", output, "--no-plot", "-q"]
+        )
+        == 0
+    )
     with h5py.File(output, "r") as h5:
         center_px, rest = h5["center_px"][()], h5["rest_centers"][()]
         assert "--roi 70 20 70 80" in h5.attrs["command_line"]
@@ -386,7 +418,10 @@ def test_mp4_round_trip(tmp_path):
     except Exception as err:  # no ffmpeg binary or codec on this machine
         pytest.skip(f"cannot write mp4 here: {err}")
     output = tmp_path / "posts.h5"
-    assert run_cli(["track", video, "--um-per-px", 1, "--fps", 10, "--channel", "green", "-o", output, "--no-plot", "-q"]) == 0
+    assert (
+        run_cli(["track", video, "--um-per-px", 1, "--fps", 10, "--channel", "green", "-o", output, "--no-plot", "-q"])
+        == 0
+    )
     with h5py.File(output, "r") as h5:
         center_px, twist, lost = h5["center_px"][()], h5["twist"][()], h5["lost"][()]
     assert center_px.shape == (12, 2, 2) and not lost.any()
@@ -427,7 +462,9 @@ def test_compare_fits_the_time_scale_and_reports_zero_rms_for_identical_runs(tmp
     lost[40:44] = True
     exp_tip[40:44] = np.nan
     track_path = tmp_path / "track.h5"
-    _write_trajectory(track_path, exp_time, exp_tip, twist=np.full((exp_time.size, 1), np.nan), source="track", lost=lost)
+    _write_trajectory(
+        track_path, exp_time, exp_tip, twist=np.full((exp_time.size, 1), np.nan), source="track", lost=lost
+    )
 
     numbers = tmp_path / "fit.json"
     plot = tmp_path / "overlay.png"
@@ -549,7 +586,9 @@ def test_missing_imaging_extra_names_the_install_command(tmp_path, monkeypatch):
 def test_dark_posts_in_bright_field():
     """Bright-field videos show posts darker than the background: --polarity dark."""
     motions = [lambda f: ("square", 50.4 + 0.3 * f, 47.8 - 0.2 * f, 14.0, 1.5 * f)]
-    frames, truth = render_video((96, 112), motions, 6, seed=8, noise=0.02, blur_px=1.5, background=0.8, foreground=0.25)
+    frames, truth = render_video(
+        (96, 112), motions, 6, seed=8, noise=0.02, blur_px=1.5, background=0.8, foreground=0.25
+    )
     result = tracking.track_posts(frames, tracking.TrackParameters(polarity="dark"))
     assert result.n_posts == 1 and not result.lost.any()
     assert np.max(position_errors_px(result, truth, 0)) < POSITION_TOLERANCE_PX

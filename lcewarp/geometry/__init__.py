@@ -9,7 +9,23 @@ from .posts import director_from_angles, post_cells, post_structure
 from .voxel import HexMesh, StructureCells, build_hex_mesh
 
 __all__ = [
-    "HexMesh", "JointedShape", "Layout", "StructureCells", "build_hex_mesh", "custom_layout", "director_from_angles",
-    "gradient_layout", "jointed_structure", "load_mesh", "make_layout", "mesh_structure", "post_cells", "post_structure",
-    "radial_layout", "square_layout", "string_layout", "structures_from_scene", "voxelize_mesh",
+    "HexMesh",
+    "JointedShape",
+    "Layout",
+    "StructureCells",
+    "build_hex_mesh",
+    "custom_layout",
+    "director_from_angles",
+    "gradient_layout",
+    "jointed_structure",
+    "load_mesh",
+    "make_layout",
+    "mesh_structure",
+    "post_cells",
+    "post_structure",
+    "radial_layout",
+    "square_layout",
+    "string_layout",
+    "structures_from_scene",
+    "voxelize_mesh",
 ]

@@ -81,7 +81,9 @@ def string_layout(count: int, spacing: float, angle: float = 0.0, center=(0.0, 0
 def gradient_layout(count: int, spacing: float, spacing_end: float, angle: float = 0.0, center=(0.0, 0.0)) -> Layout:
     """A string whose gaps grow linearly from ``spacing`` to ``spacing_end`` (um) along the axis."""
     if count < 2 or not (spacing > 0 and spacing_end > 0):
-        raise ValueError(f"a gradient string needs count >= 2 and positive spacings (got {count}, {spacing}, {spacing_end})")
+        raise ValueError(
+            f"a gradient string needs count >= 2 and positive spacings (got {count}, {spacing}, {spacing_end})"
+        )
     gaps = np.linspace(spacing, spacing_end, count - 1)
     s = np.concatenate([[0.0], np.cumsum(gaps)])
     s -= 0.5 * s[-1]
@@ -127,7 +129,9 @@ def radial_layout(
 ) -> Layout:
     """Rings of posts around ``center``: ring k (1..rings) at radius k * spacing um (see module)."""
     if rings < 0 or not spacing > 0 or (rings == 0 and not center_post):
-        raise ValueError(f"a radial array needs rings >= 1 (or a centre post) and spacing > 0 um (got {rings}, {spacing})")
+        raise ValueError(
+            f"a radial array needs rings >= 1 (or a centre post) and spacing > 0 um (got {rings}, {spacing})"
+        )
     counts = ring_counts(rings, spacing, per_ring, arc_spacing) if rings else np.zeros(0, dtype=np.int64)
     ring = np.repeat(np.arange(1, rings + 1), counts)
     start = np.repeat(np.cumsum(counts) - counts, counts)
@@ -193,8 +197,10 @@ def site_indices(layout: Layout, sites, what: str = "missing") -> np.ndarray:
         out[j] = int(sites[j])
     if pairs:
         if layout.kind not in ("square", "radial"):
-            raise ValueError(f"{what}[{pairs[0]}] = {list(sites[pairs[0]])}: (row, col) pairs are only for square "
-                             f"and radial layouts; use post indices for a {layout.kind} layout")
+            raise ValueError(
+                f"{what}[{pairs[0]}] = {list(sites[pairs[0]])}: (row, col) pairs are only for square "
+                f"and radial layouts; use post indices for a {layout.kind} layout"
+            )
         want = np.asarray([sites[j] for j in pairs], dtype=np.int64).reshape(-1, 2)
         # Labels are unique and sorted lexicographically in lattice order: search them.
         key = layout.labels[:, 0] * (layout.labels[:, 1].max() + 1) + layout.labels[:, 1]
@@ -204,7 +210,9 @@ def site_indices(layout: Layout, sites, what: str = "missing") -> np.ndarray:
         if bad.any():
             j = pairs[int(np.argmax(bad))]
             name = "(row, col)" if layout.kind == "square" else "(ring, k)"
-            raise ValueError(f"{what}[{j}] = {list(sites[j])}: no post {name} = {tuple(int(v) for v in sites[j])} in this layout")
+            raise ValueError(
+                f"{what}[{j}] = {list(sites[j])}: no post {name} = {tuple(int(v) for v in sites[j])} in this layout"
+            )
         out[pairs] = pos
     return out
 
@@ -230,8 +238,9 @@ def make_layout(kind: str, **p) -> Layout:
     if kind == "square":
         return square_layout(p["rows"], p["cols"], p["spacing"], angle, center)
     if kind == "radial":
-        return radial_layout(p["rings"], p["spacing"], p.get("per_ring"), p.get("arc_spacing"),
-                             p.get("center_post", True), angle, center)
+        return radial_layout(
+            p["rings"], p["spacing"], p.get("per_ring"), p.get("arc_spacing"), p.get("center_post", True), angle, center
+        )
     if kind == "custom":
         xy = p.get("centers")
         if xy is None:
@@ -272,7 +281,9 @@ def overlapping_boxes(boxes) -> tuple[np.ndarray, np.ndarray]:
     if n < 2:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     along_x = np.ptp(b[:, 0] + b[:, 1]) >= np.ptp(b[:, 2] + b[:, 3])
-    lo, hi, other_lo, other_hi = (b[:, 0], b[:, 1], b[:, 2], b[:, 3]) if along_x else (b[:, 2], b[:, 3], b[:, 0], b[:, 1])
+    lo, hi, other_lo, other_hi = (
+        (b[:, 0], b[:, 1], b[:, 2], b[:, 3]) if along_x else (b[:, 2], b[:, 3], b[:, 0], b[:, 1])
+    )
     order = np.argsort(lo, kind="stable")
     sorted_lo = lo[order]
     # Box at sorted position p overlaps, along the sweep axis, the later boxes starting before it ends.

@@ -42,17 +42,35 @@ def structures_from_scene(scene) -> tuple[list[StructureCells], list[str], np.nd
             centers.append(layout.centers)
         elif s.type == "jointed":
             shape = s.geometry()
-            structures.append(jointed_structure(shape, voxel, s.director_vector(), s.anchor, s.anchor_radius,
-                                                s.anchor_arm, names[len(structures)]))
+            structures.append(
+                jointed_structure(
+                    shape, voxel, s.director_vector(), s.anchor, s.anchor_radius, s.anchor_arm, names[len(structures)]
+                )
+            )
             centers.append(np.asarray(s.center, dtype=np.float64)[None, :])
         elif s.type == "mesh":
             anchor = None if s.anchor is None else tuple(s.anchor)
-            structures.append(mesh_structure(s.file, voxel, s.director_vector(), s.scale, tuple(s.rotate), tuple(s.center),
-                                             s.placement, s.clamp, anchor, s.anchor_radius or 0.0, names[len(structures)]))
+            structures.append(
+                mesh_structure(
+                    s.file,
+                    voxel,
+                    s.director_vector(),
+                    s.scale,
+                    tuple(s.rotate),
+                    tuple(s.center),
+                    s.placement,
+                    s.clamp,
+                    anchor,
+                    s.anchor_radius or 0.0,
+                    names[len(structures)],
+                )
+            )
             _, _, bounds = mesh_cells(s.file, voxel, s.scale, tuple(s.rotate), tuple(s.center), s.placement)
             centers.append(0.5 * (bounds[0, :2] + bounds[1, :2])[None, :])
         else:
             raise ValueError(f"unknown structure type {s.type!r}")
     if len(structures) != len(names):
-        raise AssertionError(f"{len(structures)} structures but {len(names)} names: Scene.structure_names() is out of step")
+        raise AssertionError(
+            f"{len(structures)} structures but {len(names)} names: Scene.structure_names() is out of step"
+        )
     return structures, names, np.concatenate(centers).astype(np.float64)

@@ -119,7 +119,9 @@ class JointedShape:
             if self.fronds < 1:
                 raise ValueError("a palm tree needs fronds >= 1")
             if not 0 < a < 180:
-                raise ValueError(f"joint_angle (between neighbouring fronds) must lie strictly between 0 and 180 deg (got {a})")
+                raise ValueError(
+                    f"joint_angle (between neighbouring fronds) must lie strictly between 0 and 180 deg (got {a})"
+                )
             if (self.fronds - 1) * a > 270.0:
                 raise ValueError(f"palm fronds span {(self.fronds - 1) * a} deg: at most 270 deg, clear of the trunk")
         elif not 0 < a < 180:
@@ -220,7 +222,9 @@ class JointedShape:
         if not voxel > 0:
             raise ValueError("voxel must be positive (um)")
         if voxel > self.width or voxel > self.thickness:
-            raise ValueError(f"voxel {voxel} um is too coarse for arms {self.width} um wide and {self.thickness} um thick")
+            raise ValueError(
+                f"voxel {voxel} um is too coarse for arms {self.width} um wide and {self.thickness} um thick"
+            )
         offset = 0.0 if int(round(self.width / voxel)) % 2 == 0 else 0.5 * voxel
         x0, y0 = self.center[0] - offset, self.center[1] - offset  # a cell corner
         box = self.bbox()
@@ -283,5 +287,13 @@ def jointed_structure(
     problem = hold_problem(cells, origin, voxel, "anchor", point, radius)
     if problem:
         raise ValueError(f"{name} (anchor {anchor!r}): {problem}")
-    return StructureCells(cells, origin, voxel, shape.vector_to_lab(director), clamp="anchor", name=name,
-                          anchor_point=point, anchor_radius=radius)
+    return StructureCells(
+        cells,
+        origin,
+        voxel,
+        shape.vector_to_lab(director),
+        clamp="anchor",
+        name=name,
+        anchor_point=point,
+        anchor_radius=radius,
+    )

@@ -154,7 +154,9 @@ def voxelize_mesh(mesh, voxel: float) -> tuple[np.ndarray, np.ndarray]:
         )
     n = np.maximum(1, np.ceil(extent / voxel - 1e-9)).astype(np.int64)
     origin = np.array([0.5 * (lo[0] + hi[0]) - 0.5 * n[0] * voxel, 0.5 * (lo[1] + hi[1]) - 0.5 * n[1] * voxel, lo[2]])
-    cells = _inside_cells(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64), origin, voxel, tuple(n))
+    cells = _inside_cells(
+        np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64), origin, voxel, tuple(n)
+    )
     if not cells.any():
         raise ValueError(f"no voxel centre ({voxel} um) lies inside the mesh: it is too thin for this voxel size")
     return cells, origin
@@ -178,8 +180,16 @@ def mesh_cells(path, voxel: float, scale=1.0, rotate=(0.0, 0.0, 0.0), center=(0.
         raise ValueError(f"mesh file {str(p)!r} does not exist")
     st = p.stat()
     s = tuple(float(v) for v in np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)))
-    return _cached_cells(str(p.resolve()), st.st_mtime_ns, st.st_size, s, tuple(float(v) for v in rotate),
-                         (float(center[0]), float(center[1])), placement, float(voxel))
+    return _cached_cells(
+        str(p.resolve()),
+        st.st_mtime_ns,
+        st.st_size,
+        s,
+        tuple(float(v) for v in rotate),
+        (float(center[0]), float(center[1])),
+        placement,
+        float(voxel),
+    )
 
 
 def mesh_structure(
@@ -204,5 +214,13 @@ def mesh_structure(
     problem = hold_problem(cells, origin, voxel, clamp, point, anchor_radius)
     if problem:
         raise ValueError(f"{name}: {problem}")
-    return StructureCells(np.array(cells), np.array(origin), voxel, np.asarray(director, dtype=np.float64),
-                          clamp=clamp, name=name, anchor_point=point, anchor_radius=float(anchor_radius))
+    return StructureCells(
+        np.array(cells),
+        np.array(origin),
+        voxel,
+        np.asarray(director, dtype=np.float64),
+        clamp=clamp,
+        name=name,
+        anchor_point=point,
+        anchor_radius=float(anchor_radius),
+    )

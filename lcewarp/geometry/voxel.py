@@ -241,7 +241,9 @@ def face_components(cells: np.ndarray) -> tuple[np.ndarray, int]:
     return out.reshape(cells.shape), len(roots)
 
 
-def unheld_pieces(cells: np.ndarray, origin, voxel: float, clamp: str, anchor_point=None, anchor_radius: float = 0.0) -> int:
+def unheld_pieces(
+    cells: np.ndarray, origin, voxel: float, clamp: str, anchor_point=None, anchor_radius: float = 0.0
+) -> int:
     """How many face-connected pieces of a structure its constraint does not hold rigidly (each
     would be free to move or to turn about a point or a line: a singular stiffness). clamp "base":
     a piece must reach the lowest cell layer; "anchor": at least three non-collinear nodes of the
@@ -267,18 +269,26 @@ def unheld_pieces(cells: np.ndarray, origin, voxel: float, clamp: str, anchor_po
     return int((~held).sum())
 
 
-def hold_problem(cells: np.ndarray, origin, voxel: float, clamp: str, anchor_point=None, anchor_radius: float = 0.0) -> str | None:
+def hold_problem(
+    cells: np.ndarray, origin, voxel: float, clamp: str, anchor_point=None, anchor_radius: float = 0.0
+) -> str | None:
     """Why the constraint would not hold a structure (a message), or None when it does."""
     if clamp == "anchor" and anchored_node_count(cells, origin, voxel, anchor_point, anchor_radius) == 0:
-        return (f"no node lies within anchor_radius = {anchor_radius} um of the anchor point "
-                f"{np.round(np.asarray(anchor_point, dtype=float), 3).tolist()} um: nothing would hold the structure")
+        return (
+            f"no node lies within anchor_radius = {anchor_radius} um of the anchor point "
+            f"{np.round(np.asarray(anchor_point, dtype=float), 3).tolist()} um: nothing would hold the structure"
+        )
     loose = unheld_pieces(cells, origin, voxel, clamp, anchor_point, anchor_radius)
     if not loose:
         return None
     if clamp == "anchor":
-        return (f"{loose} face-connected piece(s) of the voxelized structure are not held by the anchor (each needs three "
-                f"non-collinear nodes within anchor_radius = {anchor_radius} um; cells touching only along an edge or at "
-                f"a corner are separate pieces): use a larger anchor_radius or a finer voxel than {voxel} um")
-    return (f"{loose} face-connected piece(s) of the voxelized structure do not reach the clamp plane (its lowest cell "
-            f"layer) and would float free (cells touching only along an edge or at a corner are separate pieces): use a "
-            f"finer voxel than {voxel} um or clamp = 'anchor'")
+        return (
+            f"{loose} face-connected piece(s) of the voxelized structure are not held by the anchor (each needs three "
+            f"non-collinear nodes within anchor_radius = {anchor_radius} um; cells touching only along an edge or at "
+            f"a corner are separate pieces): use a larger anchor_radius or a finer voxel than {voxel} um"
+        )
+    return (
+        f"{loose} face-connected piece(s) of the voxelized structure do not reach the clamp plane (its lowest cell "
+        f"layer) and would float free (cells touching only along an edge or at a corner are separate pieces): use a "
+        f"finer voxel than {voxel} um or clamp = 'anchor'"
+    )

@@ -17,6 +17,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+# HDF5 object versions every file of the project is written with: the lowest that SWMR allows
+# (1.10) up to 1.14, so that readers built on HDF5 1.10-1.14 (ParaView/VTK, MATLAB, HDFView,
+# h5py < 3.16) open what a newer library writes. "latest" would let HDF5 2.0 write a layout
+# message those readers cannot decode.
+LIBVER = ("v110", "v114")
 FORMAT_VERSION = 3  # 2: two checkpoint slots; 3: the shape history in each slot
 CHECKPOINT_SLOTS = 2
 LOG_BYTES = 1 << 16
@@ -73,36 +78,50 @@ def _chunk(shape, itemsize, target=1 << 20):
     return (1, *shape)
 
 
-def _open_for_append(path: Path) -> h5py.File:
+def create_file(path: str | Path) -> h5py.File:
+    """A new HDF5 file (replacing any at path), written with the project's object versions."""
+    return h5py.File(path, "w", libver=LIBVER)
+
+
+def open_for_reading(path: str | Path) -> h5py.File:
+    """Open a result for reading, also while a run writes it or after its writer was killed."""
+    return h5py.File(path, "r", swmr=True)
+
+
+def open_for_append(path: str | Path) -> h5py.File:
     """Open a result for appending. A writer killed mid-run (kill -9, power loss) leaves the SWMR
-    "open for write" flag set, and HDF5 then refuses to open it for writing again; the file is
-    still readable, so its content is copied into a fresh file that replaces it."""
+    "open for write" flag set, and HDF5 then refuses to open it for writing again (what the
+    ``h5clear`` tool would fix); the file is still readable, so its content, datasets with their
+    chunking and compression, is copied into a fresh file that replaces it."""
+    path = Path(path)
     try:
-        return h5py.File(path, "a", libver="latest")
+        return h5py.File(path, "a", libver=LIBVER)
     except OSError:
-        fresh = path.with_suffix(path.suffix + ".recovering")
-        with h5py.File(path, "r", libver="latest", swmr=True) as src, h5py.File(fresh, "w", libver="latest") as dst:
+        fresh = path.with_name(path.name + ".recovering")
+        with open_for_reading(path) as src, create_file(fresh) as dst:
             for key, value in src.attrs.items():
                 dst.attrs[key] = value
             for name in src:
                 src.copy(src[name], dst, name=name)
         fresh.replace(path)
-        return h5py.File(path, "a", libver="latest")
+        return h5py.File(path, "a", libver=LIBVER)
 
 
 class ResultWriter:
     """Creates (or, with resume, reopens) a result file and appends frames."""
 
-    def __init__(self, path: str | Path, header: ResultHeader | None = None, resume: bool = False, frames: int | None = None):
+    def __init__(
+        self, path: str | Path, header: ResultHeader | None = None, resume: bool = False, frames: int | None = None
+    ):
         self.path = Path(path)
         if resume:
-            self.file = _open_for_append(self.path)
+            self.file = open_for_append(self.path)
             self.frames = int(self.file["time"].shape[0]) if frames is None else frames
             self._truncate(self.frames)
             self.fields = [n for n in FIELD_SHAPES if f"fields/{n}" in self.file]
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.file = h5py.File(self.path, "w", libver="latest")
+            self.file = create_file(self.path)
             self._create(header)
             self.frames = 0
             self.fields = list(header.fields)
@@ -140,9 +159,14 @@ class ResultWriter:
         series.update({f"fields/{n}": ((N, *FIELD_SHAPES[n]), np.float64) for n in h.fields})
         for name, (shape, dtype) in series.items():
             f.create_dataset(
-                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                name,
+                shape=(0, *shape),
+                maxshape=(None, *shape),
+                dtype=dtype,
                 chunks=_chunk(shape, np.dtype(dtype).itemsize),
-                compression="gzip" if shape else None, compression_opts=1 if shape else None, shuffle=bool(shape),
+                compression="gzip" if shape else None,
+                compression_opts=1 if shape else None,
+                shuffle=bool(shape),
             )
         c = f.create_group("checkpoint")
         c.create_dataset("positions", shape=(CHECKPOINT_SLOTS, N, 3), dtype=np.float64)
@@ -169,8 +193,11 @@ class ResultWriter:
     def append(self, frame: Frame) -> None:
         f, k = self.file, self.frames
         values = {
-            "tip": frame.tip, "twist": frame.twist, "surface_positions": frame.surface_positions,
-            "surface_trans_fraction": frame.surface_trans_fraction, "light_on": frame.light_on,
+            "tip": frame.tip,
+            "twist": frame.twist,
+            "surface_positions": frame.surface_positions,
+            "surface_trans_fraction": frame.surface_trans_fraction,
+            "light_on": frame.light_on,
         }
         values.update({f"fields/{n}": frame.fields[n] for n in self.fields})
         for name, v in values.items():
@@ -214,10 +241,14 @@ def read_checkpoint(path: str | Path):
     """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML, shape history) of a
     result file: the state of its checkpoint, the number of frames up to it, and the shape
     history as Frame.shape_history (None if not stored: format 1 and 2 files, or none yet)."""
-    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+    with open_for_reading(path) as f:
         times = f["time"][...]
         slot, checkpoint_time = checkpoint_slot(f)
-        frames = int(np.count_nonzero(times <= checkpoint_time + 1e-12 * max(1.0, abs(checkpoint_time)))) if len(times) else 0
+        frames = (
+            int(np.count_nonzero(times <= checkpoint_time + 1e-12 * max(1.0, abs(checkpoint_time))))
+            if len(times)
+            else 0
+        )
         if frames == 0 or slot < 0:
             raise ValueError(f"{path}: no frame was written; nothing to resume from")
         single = f["checkpoint/positions"].ndim == 2  # format 1: one slot
@@ -246,7 +277,7 @@ def checkpoint_slot(f: h5py.File) -> tuple[int, float]:
 def read_result(path: str | Path) -> dict:
     """All datasets of a result as numpy arrays, plus 'attrs' and 'effects' (parsed JSON)."""
     out = {}
-    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+    with open_for_reading(path) as f:
         frames = int(f["time"].shape[0])
 
         def visit(name, obj):

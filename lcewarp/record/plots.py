@@ -84,7 +84,9 @@ def _select(structures, names: list[str]) -> np.ndarray:
     for s in structures:
         if isinstance(s, str):
             if s not in names:
-                raise ValueError(f"no structure named {s!r} (have {', '.join(names[:10])}{' ...' if len(names) > 10 else ''})")
+                raise ValueError(
+                    f"no structure named {s!r} (have {', '.join(names[:10])}{' ...' if len(names) > 10 else ''})"
+                )
             out.append(names.index(s))
         else:
             if not 0 <= int(s) < len(names):
@@ -137,11 +139,15 @@ def _read_observables(h5_path: Path) -> dict:
             "frame_every": float(f.attrs.get("frame_every", 0.0)),
         }
         P = out["tip"].shape[1]
-        out["rest_centers"] = np.asarray(f["rest_centers"][()], dtype=np.float64) if "rest_centers" in f else np.zeros((P, 2))
+        out["rest_centers"] = (
+            np.asarray(f["rest_centers"][()], dtype=np.float64) if "rest_centers" in f else np.zeros((P, 2))
+        )
         out["light_on"] = np.asarray(f["light_on"][:T]) if "light_on" in f else np.zeros((T, 0), dtype=np.int8)
         g = f.get("lights")
         L = out["light_on"].shape[1]
-        out["light_names"] = read_strings(g["names"]) if g is not None and "names" in g else [f"light {k}" for k in range(L)]
+        out["light_names"] = (
+            read_strings(g["names"]) if g is not None and "names" in g else [f"light {k}" for k in range(L)]
+        )
     if not out["frame_every"] > 0.0:
         out["frame_every"] = float(np.median(np.diff(out["time"]))) if len(out["time"]) > 1 else 1.0
     return out
@@ -209,7 +215,9 @@ def _plot_trajectories(r: dict, sel: np.ndarray, path: Path) -> None:
         lines.set_array(t_mid[keep])
         ax.add_collection(lines)
         ax.plot(centers[:, 0], centers[:, 1], "+", color="0.6", ms=4, label="rest centre")
-        ax.plot(pts[first[has], idx[has], 0], pts[first[has], idx[has], 1], "o", mfc="none", mec="k", ms=3, label="start")
+        ax.plot(
+            pts[first[has], idx[has], 0], pts[first[has], idx[has], 1], "o", mfc="none", mec="k", ms=3, label="start"
+        )
         ax.plot(pts[last[has], idx[has], 0], pts[last[has], idx[has], 1], "s", color="k", ms=2.5, label="end")
         ax.autoscale_view()
         fig.colorbar(lines, ax=ax, label="time (s)")
@@ -262,8 +270,12 @@ def _plot_time(r: dict, sel: np.ndarray, path: Path) -> None:
     ax_xyz.legend(fontsize="x-small", loc="best", ncol=3 if len(sel) > 1 else 1)
     for ax in (ax_mag, ax_xyz, ax_twist):
         ax.grid(True, lw=0.3, alpha=0.5)
-    ax_xyz.set_title("components (x solid, y dashed, z dotted)" if len(sel) <= MAX_INDIVIDUAL else "components", fontsize="small")
-    fig.suptitle(f"{r['scene']}: tip displacement (um) and twist (deg) vs time (s)\ntwist counter-clockwise seen from +z; shaded: light on")
+    ax_xyz.set_title(
+        "components (x solid, y dashed, z dotted)" if len(sel) <= MAX_INDIVIDUAL else "components", fontsize="small"
+    )
+    fig.suptitle(
+        f"{r['scene']}: tip displacement (um) and twist (deg) vs time (s)\ntwist counter-clockwise seen from +z; shaded: light on"
+    )
     fig.savefig(path, dpi=150)
 
 
@@ -359,8 +371,15 @@ def plot_pattern(h5_path, times_s, out_path) -> Path:
     return out_path
 
 
-def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, elevation: float = 22.0, azimuth: float = -60.0,
-                  region=None) -> Path:
+def plot_snapshot(
+    h5_path,
+    time_s: float,
+    out_path,
+    max_quads: int = 200_000,
+    elevation: float = 22.0,
+    azimuth: float = -60.0,
+    region=None,
+) -> Path:
     """A 3D picture of the deformed surfaces at the frame nearest time_s (s), coloured by cis
     fraction (blue trans, yellow cis), with the light directions drawn as arrows. Quads facing
     away from the viewer are dropped; beyond max_quads the picture keeps every k-th quad.
@@ -386,8 +405,13 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
         quads = quads[(centroid[:, 0] >= x0) & (centroid[:, 0] <= x1) & (centroid[:, 1] >= y0) & (centroid[:, 1] <= y1)]
         if len(quads) == 0:
             raise ValueError(f"plot_snapshot: region {tuple(region)} um holds no surface of {h5_path.name}")
-    view = np.array([np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
-                     np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)), np.sin(np.radians(elevation))])
+    view = np.array(
+        [
+            np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
+            np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)),
+            np.sin(np.radians(elevation)),
+        ]
+    )
     normal = quad_normals(points, quads)
     keep = np.nonzero(normal @ view > 0)[0]
     if len(keep) > max_quads:
@@ -396,7 +420,9 @@ def plot_snapshot(h5_path, time_s: float, out_path, max_quads: int = 200_000, el
     fig = Figure(figsize=(7, 7), dpi=130)
     ax = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # the quads sort among themselves; the light arrows are drawn over them
-    ax.add_collection3d(Poly3DCollection(points[quads[keep]], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
+    ax.add_collection3d(
+        Poly3DCollection(points[quads[keep]], facecolors=colours, edgecolors=(0, 0, 0, 0.08), linewidths=0.2)
+    )
     shown = points[np.unique(quads)]
     lo, hi = shown.min(axis=0), shown.max(axis=0)
     span = (hi - lo).max()

@@ -356,7 +356,9 @@ class UsdStageWriter:
             ops = xformable.GetOrderedXformOps()
             op = ops[0] if ops else xformable.AddTransformOp()
             op.Set(transform)
-            camera.CreateClippingRangeAttr(Gf.Vec2f(max(distance - 2.0 * radius, 1e-3 * distance), distance + 2.0 * radius))
+            camera.CreateClippingRangeAttr(
+                Gf.Vec2f(max(distance - 2.0 * radius, 1e-3 * distance), distance + 2.0 * radius)
+            )
 
     def flush(self) -> None:
         """Save what is authored so far (crate files append only the new samples)."""
@@ -396,7 +398,9 @@ def read_lights(f: h5py.File) -> list[dict]:
     directions = np.asarray(g["direction"][()], dtype=np.float64).reshape(-1, 3)
     intensity = np.asarray(g["intensity"][()], dtype=np.float64).reshape(-1)
     names = read_strings(g["names"]) if "names" in g else [f"light{k}" for k in range(len(directions))]
-    return [{"direction": directions[k], "intensity": float(intensity[k]), "name": names[k]} for k in range(len(directions))]
+    return [
+        {"direction": directions[k], "intensity": float(intensity[k]), "name": names[k]} for k in range(len(directions))
+    ]
 
 
 def write_usd(h5_path, usd_path=None, frame_stride: int = 1, **writer_options) -> Path:

@@ -76,7 +76,9 @@ def _frame_item(parent, h5_name: str, path: str, dataset: h5py.Dataset, frame: i
     0, ...), stride 1, count (1, N, ...); the result has the shape (N, ...)."""
     shape = dataset.shape
     rank = len(shape)
-    slab = ET.SubElement(parent, "DataItem", {"ItemType": "HyperSlab", "Dimensions": _dims(shape[1:]), "Type": "HyperSlab"})
+    slab = ET.SubElement(
+        parent, "DataItem", {"ItemType": "HyperSlab", "Dimensions": _dims(shape[1:]), "Type": "HyperSlab"}
+    )
     selection = ET.SubElement(slab, "DataItem", {"Dimensions": f"3 {rank}", "NumberType": "Int", "Format": "XML"})
     start = [frame] + [0] * (rank - 1)
     stride = [1] * rank
@@ -132,7 +134,9 @@ def write_xdmf(h5_path, xdmf_path=None) -> Path:
 
         root = ET.Element("Xdmf", {"Version": "3.0"})
         domain = ET.SubElement(root, "Domain")
-        series = ET.SubElement(domain, "Grid", {"Name": "frames", "GridType": "Collection", "CollectionType": "Temporal"})
+        series = ET.SubElement(
+            domain, "Grid", {"Name": "frames", "GridType": "Collection", "CollectionType": "Temporal"}
+        )
         for t in range(T):
             grid = ET.SubElement(series, "Grid", {"Name": f"frame_{t:06d}", "GridType": "Uniform"})
             ET.SubElement(grid, "Time", {"Value": repr(float(time[t]))})
@@ -148,7 +152,9 @@ def write_xdmf(h5_path, xdmf_path=None) -> Path:
             else:
                 _heavy_item(geometry, h5_name, "/rest_positions", rest)
             if "structure_of_node" in f:
-                attribute = ET.SubElement(grid, "Attribute", {"Name": "structure", "AttributeType": "Scalar", "Center": "Node"})
+                attribute = ET.SubElement(
+                    grid, "Attribute", {"Name": "structure", "AttributeType": "Scalar", "Center": "Node"}
+                )
                 _heavy_item(attribute, h5_name, "/structure_of_node", f["structure_of_node"])
             for name, ds in node_fields:
                 attribute = ET.SubElement(

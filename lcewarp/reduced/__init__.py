@@ -52,11 +52,15 @@ class PostArray:
         P = len(centers)
         d = np.broadcast_to(np.asarray(director, dtype=np.float64), (P, 3)).copy()
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        return cls(list(names) if names is not None else [f"post{k}" for k in range(P)], centers,
-                   np.broadcast_to(np.asarray(size, dtype=np.float64), (P,)).copy(),
-                   np.broadcast_to(np.asarray(height, dtype=np.float64), (P,)).copy(),
-                   [shape] * P if isinstance(shape, str) else list(shape), d,
-                   np.degrees(np.arctan2(d[:, 1], d[:, 0])))
+        return cls(
+            list(names) if names is not None else [f"post{k}" for k in range(P)],
+            centers,
+            np.broadcast_to(np.asarray(size, dtype=np.float64), (P,)).copy(),
+            np.broadcast_to(np.asarray(height, dtype=np.float64), (P,)).copy(),
+            [shape] * P if isinstance(shape, str) else list(shape),
+            d,
+            np.degrees(np.arctan2(d[:, 1], d[:, 0])),
+        )
 
 
 def scene_posts(scene) -> PostArray:
@@ -73,13 +77,20 @@ def scene_posts(scene) -> PostArray:
         elif hasattr(s, "expand"):
             sections += list(s.expand()[1])
         else:
-            raise SceneError(f"structures[{k}]: simulation.model = {scene.simulation.model!r} handles posts and arrays "
-                             f"of posts, not type = {kind!r}; use model = 'fem'")
+            raise SceneError(
+                f"structures[{k}]: simulation.model = {scene.simulation.model!r} handles posts and arrays "
+                f"of posts, not type = {kind!r}; use model = 'fem'"
+            )
     if len(names) != len(sections):
         raise SceneError(f"the scene names {len(names)} structures but lays out {len(sections)} posts")
     directors = np.array([s.director_vector() for s in sections], dtype=np.float64).reshape(-1, 3)
-    phis = np.array([s.director.phi if hasattr(s.director, "phi") else math.degrees(math.atan2(d[1], d[0]))
-                     for s, d in zip(sections, directors)], dtype=np.float64)
+    phis = np.array(
+        [
+            s.director.phi if hasattr(s.director, "phi") else math.degrees(math.atan2(d[1], d[0]))
+            for s, d in zip(sections, directors)
+        ],
+        dtype=np.float64,
+    )
     return PostArray(
         names=names,
         centers=np.array([s.center for s in sections], dtype=np.float64).reshape(-1, 2),
@@ -99,7 +110,11 @@ def scene_lights(scene) -> list:
     for k, l in enumerate(scene.lights):
         name = l.name or f"light{k}"
         on = [tuple(iv) for iv in l.on] if l.on is not None else None
-        lights += lamp_pair(l.direction, l.intensity, l.half_angle, on, name) if l.lamp_pair else [DirectionalLight(l.direction, l.intensity, on, name)]
+        lights += (
+            lamp_pair(l.direction, l.intensity, l.half_angle, on, name)
+            if l.lamp_pair
+            else [DirectionalLight(l.direction, l.intensity, on, name)]
+        )
     return lights
 
 
@@ -108,7 +123,9 @@ def scene_material(scene):
     from lcewarp.material import Material
 
     m = scene.material
-    return Material(kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta, beer_length=m.beer_length, tau=m.tau)
+    return Material(
+        kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta, beer_length=m.beer_length, tau=m.tau
+    )
 
 
 def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files: bool = True, progress: bool = False):
@@ -168,10 +185,18 @@ def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files
 
             files["plots"] = plot_result(h5_path) + engine.extra_plots(h5_path)
     result = Result(
-        name=scene.simulation.name, time=np.array(recorded["time"]), tip=np.array(recorded["tip"]).reshape(-1, len(posts), 3),
-        twist=np.array(recorded["twist"]).reshape(-1, len(posts)), structure_names=posts.names, rest_centers=posts.centers,
-        fields={n: np.array(v) for n, v in recorded_fields.items()}, effects=engine.effects, files=files, wall_time=guard.wall,
-        complete=guard.complete, device=device_name,
+        name=scene.simulation.name,
+        time=np.array(recorded["time"]),
+        tip=np.array(recorded["tip"]).reshape(-1, len(posts), 3),
+        twist=np.array(recorded["twist"]).reshape(-1, len(posts)),
+        structure_names=posts.names,
+        rest_centers=posts.centers,
+        fields={n: np.array(v) for n, v in recorded_fields.items()},
+        effects=engine.effects,
+        files=files,
+        wall_time=guard.wall,
+        complete=guard.complete,
+        device=device_name,
     )
     if guard.interrupted is not None:
         raise RunInterrupted(result) from guard.interrupted
@@ -183,10 +208,17 @@ def _record(engine, t, lights, fields, writer, recorded, recorded_fields) -> Non
 
     tip, twist, x, trans, intensity = engine.snapshot()
     values = {"positions": x, "trans_fraction": trans, "intensity": intensity}
-    frame = Frame(time=t, tip=tip, twist=twist, surface_positions=x.astype(np.float32),
-                  surface_trans_fraction=trans.astype(np.float32),
-                  light_on=np.array([l.is_on(t) for l in lights], dtype=np.int8), positions=x, trans_fraction=trans,
-                  fields={n: values[n] for n in fields})
+    frame = Frame(
+        time=t,
+        tip=tip,
+        twist=twist,
+        surface_positions=x.astype(np.float32),
+        surface_trans_fraction=trans.astype(np.float32),
+        light_on=np.array([l.is_on(t) for l in lights], dtype=np.int8),
+        positions=x,
+        trans_fraction=trans,
+        fields={n: values[n] for n in fields},
+    )
     if writer is not None:
         writer.append(frame)
     recorded["time"].append(t)
@@ -218,9 +250,18 @@ def _header(scene, engine, posts, lights, fields, device_name):
         "reduced_parameters": json.dumps(engine.parameters()),
     }
     return ResultHeader(
-        rest_positions=s.rest, hexes=np.zeros((0, 8), dtype=np.int32), structure_of_node=s.post,
-        structure_names=posts.names, rest_centers=posts.centers, surface_nodes=np.arange(len(s.rest)),
-        surface_quads=s.quads, structure_of_quad=s.quad_post,
-        light_directions=[l.direction for l in lights], light_intensities=[l.intensity for l in lights],
-        light_names=[l.name for l in lights], light_on_intervals=[l.on for l in lights], fields=fields, attrs=attrs,
+        rest_positions=s.rest,
+        hexes=np.zeros((0, 8), dtype=np.int32),
+        structure_of_node=s.post,
+        structure_names=posts.names,
+        rest_centers=posts.centers,
+        surface_nodes=np.arange(len(s.rest)),
+        surface_quads=s.quads,
+        structure_of_quad=s.quad_post,
+        light_directions=[l.direction for l in lights],
+        light_intensities=[l.intensity for l in lights],
+        light_names=[l.name for l in lights],
+        light_on_intervals=[l.on for l in lights],
+        fields=fields,
+        attrs=attrs,
     )

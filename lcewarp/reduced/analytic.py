@@ -73,7 +73,11 @@ def layer_strains(theta, eps_a):
     free contraction eps_a along the director (arrays broadcast)."""
     two = np.radians(2.0 * np.asarray(theta, dtype=np.float64))
     eps_a = np.asarray(eps_a, dtype=np.float64)
-    return (-eps_a / 4 + 0.75 * eps_a * np.cos(two), -eps_a / 4 - 0.75 * eps_a * np.cos(two), 0.75 * eps_a * np.sin(two))
+    return (
+        -eps_a / 4 + 0.75 * eps_a * np.cos(two),
+        -eps_a / 4 - 0.75 * eps_a * np.cos(two),
+        0.75 * eps_a * np.sin(two),
+    )
 
 
 def shear_mode(height, edge, depth, theta, eps_a):
@@ -134,7 +138,9 @@ def bilayer_balance(height, edge, depth, theta, eps_a, fibres: int = 2000, profi
     part (default: 1 within l_B, a uniform layer). The 2 x 2 system for (e0, kappa) is solved with
     numpy.linalg.solve for every input.
     """
-    h, a, l, th, ea = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (height, edge, depth, theta, eps_a)))
+    h, a, l, th, ea = np.broadcast_arrays(
+        *(np.asarray(v, dtype=np.float64) for v in (height, edge, depth, theta, eps_a))
+    )
     _, eps_zz, tau_yz = layer_strains(th, ea)
     width = (a / fibres).reshape(-1, 1)
     lo = np.arange(fibres)[None, :] * width  # depth of each fibre's lit-side edge from the lit face
@@ -160,8 +166,14 @@ def bilayer_balance(height, edge, depth, theta, eps_a, fibres: int = 2000, profi
     small = np.abs(kappa * length) < 1e-8
     arc = np.where(small, kappa * length**2 / 2, (1 - np.cos(kappa * length)) / np.where(small, 1.0, kappa))
     shape = h.shape
-    return BalanceSolution(e0.reshape(shape), kappa.reshape(shape), gamma.reshape(shape), (gamma * hh).reshape(shape),
-                           (kappa * hh**2 / 2).reshape(shape), arc.reshape(shape))
+    return BalanceSolution(
+        e0.reshape(shape),
+        kappa.reshape(shape),
+        gamma.reshape(shape),
+        (gamma * hh).reshape(shape),
+        (kappa * hh**2 / 2).reshape(shape),
+        arc.reshape(shape),
+    )
 
 
 def tip_displacement(height, edge, depth, theta, eps_a, branch: str = "seeking", bending: str = "closed-form"):
@@ -197,9 +209,18 @@ def free_contraction(cis_fraction, alpha_ratio: float = 0.175, beta: float = 1.0
     return alpha_ratio * beta * np.asarray(cis_fraction, dtype=np.float64) / 2.0
 
 
-def plot_depth_curves(path, eps_a: float, height: float = 150.0, edges=(15.0, 20.0, 25.0, 30.0, 40.0, 50.0),
-                      thetas=(0.0, 30.0, 45.0, 52.0, 55.0, 60.0, 75.0), theta: float = 55.0, edge: float = 30.0,
-                      max_depth: float = 10.0, bending: str = "closed-form", title: str = "") -> Path:
+def plot_depth_curves(
+    path,
+    eps_a: float,
+    height: float = 150.0,
+    edges=(15.0, 20.0, 25.0, 30.0, 40.0, 50.0),
+    thetas=(0.0, 30.0, 45.0, 52.0, 55.0, 60.0, 75.0),
+    theta: float = 55.0,
+    edge: float = 30.0,
+    max_depth: float = 10.0,
+    bending: str = "closed-form",
+    title: str = "",
+) -> Path:
     """The study's curves: tip displacement y (um) versus penetration depth l_B (um), both branches,
     (left) for post edges ``edges`` at director angle ``theta``, (right) for angles ``thetas`` (deg)
     at edge ``edge``; height um, eps_a the free contraction. Writes a PNG and returns its path."""
@@ -210,11 +231,23 @@ def plot_depth_curves(path, eps_a: float, height: float = 150.0, edges=(15.0, 20
     left, right = fig.subplots(1, 2, sharey=True)
     for j, a in enumerate(edges):
         c = f"C{j % 10}"
-        left.plot(depth, tip_displacement(height, a, depth, theta, eps_a, "seeking", bending), "-", color=c, label=f"a = {a:g} um")
+        left.plot(
+            depth,
+            tip_displacement(height, a, depth, theta, eps_a, "seeking", bending),
+            "-",
+            color=c,
+            label=f"a = {a:g} um",
+        )
         left.plot(depth, tip_displacement(height, a, depth, theta, eps_a, "avoiding", bending), "--", color=c)
     for j, th in enumerate(thetas):
         c = f"C{j % 10}"
-        right.plot(depth, tip_displacement(height, edge, depth, th, eps_a, "seeking", bending), "-", color=c, label=f"theta = {th:g} deg")
+        right.plot(
+            depth,
+            tip_displacement(height, edge, depth, th, eps_a, "seeking", bending),
+            "-",
+            color=c,
+            label=f"theta = {th:g} deg",
+        )
         right.plot(depth, tip_displacement(height, edge, depth, th, eps_a, "avoiding", bending), "--", color=c)
     left.set_title(f"theta = {theta:g} deg, h = {height:g} um")
     right.set_title(f"a = {edge:g} um, h = {height:g} um")
@@ -247,8 +280,10 @@ class AnalyticEngine:
 
         bad = [n for n, s in zip(posts.names, posts.shapes) if s != "square"]
         if bad:
-            raise SceneError(f"simulation.model = 'analytic' is Model 2, for square posts; {', '.join(bad)} "
-                             "is not square (use model = 'discrete' or 'fem')")
+            raise SceneError(
+                f"simulation.model = 'analytic' is Model 2, for square posts; {', '.join(bad)} "
+                "is not square (use model = 'discrete' or 'fem')"
+            )
         r = scene.reduced
         self.scene, self.posts, self.lights, self.reduced = scene, posts, list(lights), r
         self.depth = float(r.penetration_depth or scene.material.beer_length)
@@ -259,8 +294,11 @@ class AnalyticEngine:
         self.theta = np.degrees(np.arccos(np.clip(d[:, 2], -1.0, 1.0)))
         horizontal = np.linalg.norm(d[:, :2], axis=1)
         phi = np.radians(posts.phis)
-        tilt = np.where(horizontal[:, None] > 1e-12, d[:, :2] / np.maximum(horizontal, 1e-300)[:, None],
-                        np.stack([np.cos(phi), np.sin(phi)], 1))
+        tilt = np.where(
+            horizontal[:, None] > 1e-12,
+            d[:, :2] / np.maximum(horizontal, 1e-300)[:, None],
+            np.stack([np.cos(phi), np.sin(phi)], 1),
+        )
         self.shear_direction = -tilt  # (P, 2)
         # cos of incidence on each face for each light (L, 4), and on the top face (L,).
         dirs = np.array([l.direction for l in self.lights]).reshape(-1, 3)
@@ -272,18 +310,32 @@ class AnalyticEngine:
         self.surface = prism_surface(posts.centers, posts.sizes, posts.heights)
         relax = "effects.relaxation = false" if math.isinf(self.tau) else f"tau = {self.tau:.4g} s"
         self.effects = {
-            "model": {"ran": True, "why": f"simulation.model = 'analytic' (SPEC Model 2, {r.bending}, branch {r.branch})"},
-            "mechanics": {"ran": self.mechanics, "why": "tips from the layers" if self.mechanics else "effects.mechanics = false: tips at rest"},
-            "kinetics": {"ran": r.kinetics, "why": "reduced.kinetics" + ("" if r.kinetics else " = false: photostationary cis fraction")},
+            "model": {
+                "ran": True,
+                "why": f"simulation.model = 'analytic' (SPEC Model 2, {r.bending}, branch {r.branch})",
+            },
+            "mechanics": {
+                "ran": self.mechanics,
+                "why": "tips from the layers" if self.mechanics else "effects.mechanics = false: tips at rest",
+            },
+            "kinetics": {
+                "ran": r.kinetics,
+                "why": "reduced.kinetics" + ("" if r.kinetics else " = false: photostationary cis fraction"),
+            },
             "relaxation": {"ran": not math.isinf(self.tau), "why": relax},
             "shadowing": {"ran": False, "why": "Model 2 treats every post on its own"},
         }
 
     def parameters(self) -> dict:
         """Resolved parameters: layer depth (um), model variants, Gamma (1/s per mW/cm^2), tau (s)."""
-        return {"depth_um": self.depth, "bending": self.reduced.bending, "branch": self.reduced.branch,
-                "kinetics": self.reduced.kinetics, "excitation_per_intensity": self.excitation,
-                "tau_s": None if math.isinf(self.tau) else self.tau}
+        return {
+            "depth_um": self.depth,
+            "bending": self.reduced.bending,
+            "branch": self.reduced.branch,
+            "kinetics": self.reduced.kinetics,
+            "excitation_per_intensity": self.excitation,
+            "tau_s": None if math.isinf(self.tau) else self.tau,
+        }
 
     def extra_plots(self, h5_path) -> list:
         """The study's y versus l_B curves at this scene's photostationary eps_a (brightest face)."""
@@ -293,9 +345,17 @@ class AnalyticEngine:
             return []
         path = Path(h5_path).with_name(Path(h5_path).stem + "-depth.png")
         p = self.posts
-        return [plot_depth_curves(path, eps_a, height=float(p.heights[0]), theta=float(self.theta[0]), edge=float(p.sizes[0]),
-                                  bending=self.reduced.bending,
-                                  title=f"{self.scene.simulation.name}: Model 2, eps_a = {eps_a:.4g} ({E:.4g} mW/cm^2 on a face)")]
+        return [
+            plot_depth_curves(
+                path,
+                eps_a,
+                height=float(p.heights[0]),
+                theta=float(self.theta[0]),
+                edge=float(p.sizes[0]),
+                bending=self.reduced.bending,
+                title=f"{self.scene.simulation.name}: Model 2, eps_a = {eps_a:.4g} ({E:.4g} mW/cm^2 on a face)",
+            )
+        ]
 
     def _irradiance(self, t: float):
         """(face irradiance (4,), top irradiance) in mW/cm^2 at time t (s)."""

@@ -37,7 +37,7 @@ Model 3, ``simulation.model = "discrete"`` (arrays of cylindrical posts, lcewarp
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -51,7 +51,7 @@ class ReducedSection(BaseModel):
 
     # Shared.
     kinetics: bool = False
-    penetration_depth: Optional[_PositiveLength] = None  # um; None = material.beer_length
+    penetration_depth: _PositiveLength | None = None  # um; None = material.beer_length
 
     # Model 2 (analytic).
     branch: Literal["auto", "seeking", "avoiding"] = "auto"
@@ -59,13 +59,13 @@ class ReducedSection(BaseModel):
 
     # Model 3 (discrete).
     l_shadow: _PositiveLength = 300.0  # um
-    p_light: Optional[Annotated[float, Field(allow_inf_nan=False, ge=-1e3, le=1e3)]] = None  # uN/um^3 per unit n_c
-    k_x: Optional[Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]] = None  # uN/um
-    k_y: Optional[Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]] = None  # uN/um
+    p_light: Annotated[float, Field(allow_inf_nan=False, ge=-1000.0, le=1000.0)] | None = None  # uN/um^3 per unit n_c
+    k_x: Annotated[float, Field(gt=0, le=1000000.0, allow_inf_nan=False)] | None = None  # uN/um
+    k_y: Annotated[float, Field(gt=0, le=1000000.0, allow_inf_nan=False)] | None = None  # uN/um
     delta_non: Annotated[float, Field(ge=0, le=1e4, allow_inf_nan=False)] = 1.0  # um
     disks: Annotated[int, Field(ge=2, le=1000)] = 10
     cells: Annotated[int, Field(ge=2, le=256)] = 16
-    response_time: Optional[Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False)]] = None  # s
+    response_time: Annotated[float, Field(gt=0, le=10000000.0, allow_inf_nan=False)] | None = None  # s
     integrator: Literal["rk4", "adaptive"] = "rk4"
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-4
     atol: Annotated[float, Field(gt=0, le=1e3, allow_inf_nan=False)] = 1e-3  # um

@@ -78,7 +78,9 @@ class Tableau:
         return rows
 
 
-RK4 = Tableau("rk4", (0.0, 0.5, 0.5, 1.0), ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)), (1 / 6, 1 / 3, 1 / 3, 1 / 6), None, 4, False)
+RK4 = Tableau(
+    "rk4", (0.0, 0.5, 0.5, 1.0), ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)), (1 / 6, 1 / 3, 1 / 3, 1 / 6), None, 4, False
+)
 DORMAND_PRINCE = Tableau(
     "dormand-prince-5(4)",
     (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0),
@@ -167,7 +169,12 @@ def shadow_candidates(centers, radii, reach, direction, l_shadow: float, margin:
     k = np.repeat(np.arange(P), counts)
     j = order[np.repeat(lo, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))]
     behind = xi[k] - xi[j]
-    keep = (j != k) & (np.abs(eta[j] - eta[k]) < radii[j] + reach[k] + margin) & (behind > -margin) & (behind < l_shadow + margin)
+    keep = (
+        (j != k)
+        & (np.abs(eta[j] - eta[k]) < radii[j] + reach[k] + margin)
+        & (behind > -margin)
+        & (behind < l_shadow + margin)
+    )
     k, j = k[keep], j[keep]
     idx = np.lexsort((j, k))
     start = np.concatenate([[0], np.cumsum(np.bincount(k, minlength=P))])
@@ -195,7 +202,12 @@ def beam_defaults(sizes, heights, thetas, material):
     E = material.youngs_modulus
     I = np.pi * np.asarray(sizes, dtype=np.float64) ** 4 / 64
     h = np.asarray(heights, dtype=np.float64)
-    e = material.alpha_ratio * material.beta * (1 + 3 * np.cos(np.radians(2 * np.asarray(thetas, dtype=np.float64)))) / 8
+    e = (
+        material.alpha_ratio
+        * material.beta
+        * (1 + 3 * np.cos(np.radians(2 * np.asarray(thetas, dtype=np.float64))))
+        / 8
+    )
     return 3 * E * e / h, 3 * E * I / h**3
 
 
@@ -205,11 +217,32 @@ class DiscreteModel:
     lcewarp/reduced/config.py for units and defaults); p_light, k_x, k_y: None (beam theory), a
     number or one value per post. ``advance(t)`` integrates to t (s); ``tips()`` gives (P, 3) um."""
 
-    def __init__(self, posts, lights, *, material=None, tau: float = 120.0, l_shadow: float = 300.0, depth: float = 5.0,
-                 delta_non: float = 1.0, disks: int = 10, cells: int = 16, p_light=None, k_x=None, k_y=None,
-                 response_time: float = 10.0, kinetics: bool = False, integrator: str = "rk4", dt_max: float = 1.0,
-                 rtol: float = 1e-4, atol: float = 1e-3, lamp_angle: float = 10.0, shadowing: bool = True,
-                 mechanics: bool = True, device: str = "cpu"):
+    def __init__(
+        self,
+        posts,
+        lights,
+        *,
+        material=None,
+        tau: float = 120.0,
+        l_shadow: float = 300.0,
+        depth: float = 5.0,
+        delta_non: float = 1.0,
+        disks: int = 10,
+        cells: int = 16,
+        p_light=None,
+        k_x=None,
+        k_y=None,
+        response_time: float = 10.0,
+        kinetics: bool = False,
+        integrator: str = "rk4",
+        dt_max: float = 1.0,
+        rtol: float = 1e-4,
+        atol: float = 1e-3,
+        lamp_angle: float = 10.0,
+        shadowing: bool = True,
+        mechanics: bool = True,
+        device: str = "cpu",
+    ):
         import warp as wp
 
         from lcewarp.device import init_warp
@@ -233,23 +266,39 @@ class DiscreteModel:
         self.dt_max = float(min(dt_max, response_time)) if integrator == "rk4" else float(dt_max)
         self.excitation = material.excitation_per_intensity
         self.relaxation = 0.0 if math.isinf(tau) else 1.0 / tau
-        self.l_shadow, self.depth, self.delta_non, self.disks, self.cells = float(l_shadow), float(depth), float(delta_non), int(disks), int(cells)
+        self.l_shadow, self.depth, self.delta_non, self.disks, self.cells = (
+            float(l_shadow),
+            float(depth),
+            float(delta_non),
+            int(disks),
+            int(cells),
+        )
         P = len(posts)
         radius = posts.sizes / 2
         if np.any(delta_non >= radius):
-            raise ValueError(f"delta_non = {delta_non} um must be smaller than every post radius (smallest {radius.min()} um)")
+            raise ValueError(
+                f"delta_non = {delta_non} um must be smaller than every post radius (smallest {radius.min()} um)"
+            )
         inner = radius - delta_non
         thetas = np.degrees(np.arccos(np.clip(np.abs(posts.directors[:, 2]), 0.0, 1.0)))
         p_default, k_default = beam_defaults(posts.sizes, posts.heights, thetas, material)
-        per_post = lambda v, default: default if v is None else np.broadcast_to(np.asarray(v, dtype=np.float64), (P,)).copy()  # noqa: E731
-        self.p_light, self.k_x, self.k_y = per_post(p_light, p_default), per_post(k_x, k_default), per_post(k_y, k_default)
+        per_post = lambda v, default: (
+            default if v is None else np.broadcast_to(np.asarray(v, dtype=np.float64), (P,)).copy()
+        )  # noqa: E731
+        self.p_light, self.k_x, self.k_y = (
+            per_post(p_light, p_default),
+            per_post(k_x, k_default),
+            per_post(k_y, k_default),
+        )
         self.eta_active = active_half_width(radius, inner, self.depth)
 
         # Lights: horizontal direction, tan of the elevation, irradiance on vertical surfaces.
         dirs = np.array([l.direction for l in self.lights], dtype=np.float64).reshape(-1, 3)
         horizontal = np.linalg.norm(dirs[:, :2], axis=1)
         if np.any(horizontal < 1e-9):
-            raise ValueError("the discrete model needs lights with a horizontal component (a vertical light lights no side)")
+            raise ValueError(
+                "the discrete model needs lights with a horizontal component (a vertical light lights no side)"
+            )
         self.light_dir = dirs[:, :2] / horizontal[:, None] if len(dirs) else np.zeros((0, 2))
         self.light_tan = -dirs[:, 2] / horizontal if len(dirs) else np.zeros(0)
         self.light_irradiance = np.array([l.intensity for l in self.lights], dtype=np.float64) * horizontal
@@ -260,7 +309,13 @@ class DiscreteModel:
 
         # Displacement bound for the shadow candidates (module docstring).
         lamp_cis = [self._photostationary(self.light_irradiance[m].sum()) for m in self.lamps]
-        force_bound = np.abs(self.p_light) * moment_bound(radius, inner, self.depth) * float(np.sum(lamp_cis)) * (disks - 1) / (2 * disks)
+        force_bound = (
+            np.abs(self.p_light)
+            * moment_bound(radius, inner, self.depth)
+            * float(np.sum(lamp_cis))
+            * (disks - 1)
+            / (2 * disks)
+        )
         self.displacement_bound = float(np.max(force_bound / np.minimum(self.k_x, self.k_y))) if P else 0.0
 
         f32 = lambda v: np.ascontiguousarray(v, dtype=np.float32)  # noqa: E731
@@ -285,7 +340,11 @@ class DiscreteModel:
             o.lamp_light = wp.array(np.array(members or [0], dtype=np.int32))
             o.lamp_dir = wp.array(f32(self.lamp_dir if self.lamps else [[1.0, 0.0]]), dtype=wp.vec2)
             o.l_shadow, o.depth = wp.float32(self.l_shadow), wp.float32(self.depth)
-            o.excitation, o.relaxation, o.disks = wp.float32(self.excitation), wp.float32(self.relaxation), wp.int32(disks)
+            o.excitation, o.relaxation, o.disks = (
+                wp.float32(self.excitation),
+                wp.float32(self.relaxation),
+                wp.int32(disks),
+            )
             self.optics = o
             self._build_candidates(self.displacement_bound)
             D, M, G, S = disks - 1, self.lamp_count, cells, self.tableau.stages
@@ -324,7 +383,9 @@ class DiscreteModel:
         index = []
         offset = 0
         for l in range(L if self.shadowing else 0):
-            s, j = shadow_candidates(self.posts.centers, self.posts.sizes / 2, self.eta_active, self.light_dir[l], self.l_shadow, margin)
+            s, j = shadow_candidates(
+                self.posts.centers, self.posts.sizes / 2, self.eta_active, self.light_dir[l], self.l_shadow, margin
+            )
             starts[l] = s + offset
             index.append(j)
             offset += len(j)
@@ -337,7 +398,9 @@ class DiscreteModel:
 
     def _set_lights(self, t: float) -> None:
         """Hold each light's irradiance (on at time t) on the device; drops the FSAL rate on a change."""
-        power = np.array([irr if l.is_on(t) else 0.0 for l, irr in zip(self.lights, self.light_irradiance)], dtype=np.float32)
+        power = np.array(
+            [irr if l.is_on(t) else 0.0 for l, irr in zip(self.lights, self.light_irradiance)], dtype=np.float32
+        )
         if self.power is None or not np.array_equal(power, self.power):
             self.power = power
             self.optics.light_power.assign(power if len(power) else np.zeros(1, dtype=np.float32))
@@ -351,21 +414,46 @@ class DiscreteModel:
         """rates[stage] = du/dt at tip positions `tip` (photostationary: forces from the shadows at `tip`)."""
         wp, kd = self.wp, self.kd
         if not self.kinetics:
-            wp.launch(kd.disk_forces_photostationary, dim=self._disk_launch_dim(),
-                      inputs=[self.posts_struct, self.optics, self.quad, tip], outputs=[self.disk_force], device=self.device)
-        wp.launch(kd.tip_rates, dim=len(self.posts), inputs=[self.posts_struct, self.disk_force, tip, self.response_rate, stage],
-                  outputs=[self.rates, self.force], device=self.device)
+            wp.launch(
+                kd.disk_forces_photostationary,
+                dim=self._disk_launch_dim(),
+                inputs=[self.posts_struct, self.optics, self.quad, tip],
+                outputs=[self.disk_force],
+                device=self.device,
+            )
+        wp.launch(
+            kd.tip_rates,
+            dim=len(self.posts),
+            inputs=[self.posts_struct, self.disk_force, tip, self.response_rate, stage],
+            outputs=[self.rates, self.force],
+            device=self.device,
+        )
         self.evaluations += 1
 
     def _kinetic_half(self, tip, cis_in, cis_out, h: float) -> None:
         """Exact activation over h (s) with the irradiance reaching the cells at `tip`; forces from it."""
         wp, kd = self.wp, self.kd
-        wp.launch(kd.cell_irradiance, dim=self._disk_launch_dim(), inputs=[self.posts_struct, self.optics, self.quad, tip],
-                  outputs=[self.irradiance], device=self.device)
-        wp.launch(kd.advance_cis, dim=self.irradiance.shape, inputs=[cis_in, self.irradiance, self.excitation, self.relaxation, h],
-                  outputs=[cis_out], device=self.device)
-        wp.launch(kd.disk_forces_cis, dim=self._disk_launch_dim(), inputs=[self.posts_struct, self.optics, self.quad, cis_out],
-                  outputs=[self.disk_force], device=self.device)
+        wp.launch(
+            kd.cell_irradiance,
+            dim=self._disk_launch_dim(),
+            inputs=[self.posts_struct, self.optics, self.quad, tip],
+            outputs=[self.irradiance],
+            device=self.device,
+        )
+        wp.launch(
+            kd.advance_cis,
+            dim=self.irradiance.shape,
+            inputs=[cis_in, self.irradiance, self.excitation, self.relaxation, h],
+            outputs=[cis_out],
+            device=self.device,
+        )
+        wp.launch(
+            kd.disk_forces_cis,
+            dim=self._disk_launch_dim(),
+            inputs=[self.posts_struct, self.optics, self.quad, cis_out],
+            outputs=[self.disk_force],
+            device=self.device,
+        )
 
     def _rk_stages(self, h: float) -> None:
         """Every stage of one RK step of size h (s) from self.tip; the new solution in self.tip_new."""
@@ -380,11 +468,21 @@ class DiscreteModel:
                 continue
             if tab.fsal and s == S - 1:
                 break  # evaluated at the new solution below
-            wp.launch(kd.rk_combine, dim=len(self.posts), inputs=[self.tip, self.rates, self.coefficients, s, s, h],
-                      outputs=[self.tip_stage], device=self.device)
+            wp.launch(
+                kd.rk_combine,
+                dim=len(self.posts),
+                inputs=[self.tip, self.rates, self.coefficients, s, s, h],
+                outputs=[self.tip_stage],
+                device=self.device,
+            )
             self._evaluate(self.tip_stage, s)
-        wp.launch(kd.rk_combine, dim=len(self.posts), inputs=[self.tip, self.rates, self.coefficients, S, S, h],
-                  outputs=[self.tip_new], device=self.device)
+        wp.launch(
+            kd.rk_combine,
+            dim=len(self.posts),
+            inputs=[self.tip, self.rates, self.coefficients, S, S, h],
+            outputs=[self.tip_new],
+            device=self.device,
+        )
         if tab.fsal:
             self._evaluate(self.tip_new, S - 1)
 
@@ -429,8 +527,13 @@ class DiscreteModel:
                 self.fsal = False  # the activation moved: the forces at the old tip changed
             self._rk_stages(h)
             self.err.zero_()
-            wp.launch(kd.rk_error, dim=len(self.posts), inputs=[self.tip, self.tip_new, self.rates, self.coefficients, S + 1, S, h,
-                      self.rtol, self.atol], outputs=[self.err], device=self.device)
+            wp.launch(
+                kd.rk_error,
+                dim=len(self.posts),
+                inputs=[self.tip, self.tip_new, self.rates, self.coefficients, S + 1, S, h, self.rtol, self.atol],
+                outputs=[self.err],
+                device=self.device,
+            )
             err = float(self.err.numpy()[0])
             if not np.isfinite(err):
                 raise FloatingPointError(f"discrete model: non-finite tip at t = {self.time:.6g} s")
@@ -487,16 +590,26 @@ class DiscreteModel:
             self._set_lights(self.time)
             self._evaluate(self.tip, 0)
         else:
-            self.wp.launch(self.kd.tip_rates, dim=len(self.posts), inputs=[self.posts_struct, self.disk_force, self.tip,
-                           self.response_rate, 0], outputs=[self.rates, self.force], device=self.device)
+            self.wp.launch(
+                self.kd.tip_rates,
+                dim=len(self.posts),
+                inputs=[self.posts_struct, self.disk_force, self.tip, self.response_rate, 0],
+                outputs=[self.rates, self.force],
+                device=self.device,
+            )
         return self.force.numpy().astype(np.float64)
 
     def cell_state(self):
         """(cis (P, M, G), irradiance (P, M, G) mW/cm^2): per lamp and Gauss cell, averaged over the
         disks: the cis fraction (kinetics: the state; else photostationary) and the irradiance."""
         self._set_lights(self.time)
-        self.wp.launch(self.kd.cell_irradiance, dim=self._disk_launch_dim(), inputs=[self.posts_struct, self.optics, self.quad, self.tip],
-                       outputs=[self.irradiance], device=self.device)
+        self.wp.launch(
+            self.kd.cell_irradiance,
+            dim=self._disk_launch_dim(),
+            inputs=[self.posts_struct, self.optics, self.quad, self.tip],
+            outputs=[self.irradiance],
+            device=self.device,
+        )
         irr = self.irradiance.numpy().astype(np.float64)
         cis = self.cis.numpy().astype(np.float64) if self.kinetics else self._photostationary(irr)
         return cis.mean(axis=1), irr.mean(axis=1)
@@ -519,7 +632,13 @@ def cylinder_surface(centers, radii, heights, segments: int) -> Surface:
     bottom = np.stack([S - 1 - k, S - 2 - k, k + 1, k], 1)
     local = np.concatenate([side, top, bottom])
     quads = (local[None] + 2 * S * np.arange(P)[:, None, None]).reshape(-1, 4)
-    return Surface(rest, quads, np.repeat(np.arange(P), 2 * S), np.repeat(np.arange(P), len(local)), np.tile(np.concatenate([s, s]), P))
+    return Surface(
+        rest,
+        quads,
+        np.repeat(np.arange(P), 2 * S),
+        np.repeat(np.arange(P), len(local)),
+        np.tile(np.concatenate([s, s]), P),
+    )
 
 
 class DiscreteEngine:
@@ -535,11 +654,29 @@ class DiscreteEngine:
         tau = material_tau(scene, material)
         try:
             self.model = DiscreteModel(
-                posts, lights, material=material, tau=tau, l_shadow=r.l_shadow, depth=float(r.penetration_depth or scene.material.beer_length),
-                delta_non=r.delta_non, disks=r.disks, cells=r.cells, p_light=r.p_light, k_x=r.k_x, k_y=r.k_y,
-                response_time=r.resolved_response_time(), kinetics=r.kinetics, integrator=r.integrator, dt_max=scene.simulation.dt,
-                rtol=r.rtol, atol=r.atol, lamp_angle=r.lamp_angle, shadowing=getattr(scene.effects, "shadowing", "auto") is not False,
-                mechanics=getattr(scene.effects, "mechanics", True), device=device)
+                posts,
+                lights,
+                material=material,
+                tau=tau,
+                l_shadow=r.l_shadow,
+                depth=float(r.penetration_depth or scene.material.beer_length),
+                delta_non=r.delta_non,
+                disks=r.disks,
+                cells=r.cells,
+                p_light=r.p_light,
+                k_x=r.k_x,
+                k_y=r.k_y,
+                response_time=r.resolved_response_time(),
+                kinetics=r.kinetics,
+                integrator=r.integrator,
+                dt_max=scene.simulation.dt,
+                rtol=r.rtol,
+                atol=r.atol,
+                lamp_angle=r.lamp_angle,
+                shadowing=getattr(scene.effects, "shadowing", "auto") is not False,
+                mechanics=getattr(scene.effects, "mechanics", True),
+                device=device,
+            )
         except ValueError as err:
             raise SceneError(f"reduced: {err}") from None
         self.surface = cylinder_surface(posts.centers, posts.sizes / 2, posts.heights, r.segments)
@@ -551,23 +688,52 @@ class DiscreteEngine:
         tolerances = f", rtol {m.rtol:g}, atol {m.atol:g} um" if m.integrator == "adaptive" else ""
         return {
             "model": {"ran": True, "why": "simulation.model = 'discrete' (SPEC Model 3)"},
-            "mechanics": {"ran": m.mechanics, "why": "the tips follow the springs" if m.mechanics else "effects.mechanics = false: tips at rest"},
-            "shadowing": {"ran": m.candidate_count > 0, "why": f"{m.candidate_count} candidate shadower pairs within L_shadow = {m.l_shadow:g} um"
-                          if m.shadowing else "effects.shadowing = false"},
-            "kinetics": {"ran": m.kinetics, "why": "reduced.kinetics" + ("" if m.kinetics else " = false: photostationary activation")},
-            "relaxation": {"ran": m.relaxation > 0, "why": f"tau = {1 / m.relaxation:.4g} s" if m.relaxation > 0 else "effects.relaxation = false"},
-            "integrator": {"ran": True, "why": f"{m.tableau.name}, dt <= {m.dt_max:g} s{tolerances}; {m.steps} steps, "
-                                               f"{m.rejected} rejected, {m.evaluations} force evaluations"},
+            "mechanics": {
+                "ran": m.mechanics,
+                "why": "the tips follow the springs" if m.mechanics else "effects.mechanics = false: tips at rest",
+            },
+            "shadowing": {
+                "ran": m.candidate_count > 0,
+                "why": f"{m.candidate_count} candidate shadower pairs within L_shadow = {m.l_shadow:g} um"
+                if m.shadowing
+                else "effects.shadowing = false",
+            },
+            "kinetics": {
+                "ran": m.kinetics,
+                "why": "reduced.kinetics" + ("" if m.kinetics else " = false: photostationary activation"),
+            },
+            "relaxation": {
+                "ran": m.relaxation > 0,
+                "why": f"tau = {1 / m.relaxation:.4g} s" if m.relaxation > 0 else "effects.relaxation = false",
+            },
+            "integrator": {
+                "ran": True,
+                "why": f"{m.tableau.name}, dt <= {m.dt_max:g} s{tolerances}; {m.steps} steps, "
+                f"{m.rejected} rejected, {m.evaluations} force evaluations",
+            },
         }
 
     def parameters(self) -> dict:
         """Resolved parameters (units as in lcewarp/reduced/config.py); per-post ones as min/max."""
         m = self.model
         span = lambda v: [float(np.min(v)), float(np.max(v))]  # noqa: E731
-        return {"l_shadow_um": m.l_shadow, "depth_um": m.depth, "delta_non_um": m.delta_non, "disks": m.disks, "cells": m.cells,
-                "p_light_uN_um3": span(m.p_light), "k_x_uN_um": span(m.k_x), "k_y_uN_um": span(m.k_y),
-                "response_time_s": m.response_time, "kinetics": m.kinetics, "integrator": m.tableau.name, "dt_max_s": m.dt_max,
-                "lamps": m.lamps, "eta_active_um": span(m.eta_active) if len(m.posts) else [], "displacement_bound_um": m.displacement_bound}
+        return {
+            "l_shadow_um": m.l_shadow,
+            "depth_um": m.depth,
+            "delta_non_um": m.delta_non,
+            "disks": m.disks,
+            "cells": m.cells,
+            "p_light_uN_um3": span(m.p_light),
+            "k_x_uN_um": span(m.k_x),
+            "k_y_uN_um": span(m.k_y),
+            "response_time_s": m.response_time,
+            "kinetics": m.kinetics,
+            "integrator": m.tableau.name,
+            "dt_max_s": m.dt_max,
+            "lamps": m.lamps,
+            "eta_active_um": span(m.eta_active) if len(m.posts) else [],
+            "displacement_bound_um": m.displacement_bound,
+        }
 
     def advance(self, t: float) -> None:
         self.model.advance(t)
@@ -592,8 +758,18 @@ class DiscreteEngine:
             inside = facing & (np.abs(t) < 1) & (m.eta_active[s.post] > 0)
             g = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, m.cells - 1)
             node_cis += np.where(inside, cis[s.post, lamp, g], 0.0)
-            node_irr += np.where(facing, np.where(inside, irr[s.post, lamp, g], m.power[members].sum() if m.power is not None else 0.0), 0.0)
-        return tip, np.zeros(len(tip)), deform_tilted(s, tip, m.posts.heights), 1.0 - np.clip(node_cis, 0.0, 1.0), node_irr
+            node_irr += np.where(
+                facing,
+                np.where(inside, irr[s.post, lamp, g], m.power[members].sum() if m.power is not None else 0.0),
+                0.0,
+            )
+        return (
+            tip,
+            np.zeros(len(tip)),
+            deform_tilted(s, tip, m.posts.heights),
+            1.0 - np.clip(node_cis, 0.0, 1.0),
+            node_irr,
+        )
 
     def extra_plots(self, h5_path) -> list:
         return []

@@ -45,8 +45,12 @@ class Tiers:
         out = {"scene": self.name, "models": {}, "skipped": self.skipped}
         fem = self.results.get("fem")
         for model, r in self.results.items():
-            row = {"wall_time_s": float(r.wall_time), "frames": int(len(r.time)), "device": str(r.device),
-                   "final_tip_um": np.round(r.tip[-1], 4).tolist() if len(r.time) else []}
+            row = {
+                "wall_time_s": float(r.wall_time),
+                "frames": int(len(r.time)),
+                "device": str(r.device),
+                "final_tip_um": np.round(r.tip[-1], 4).tolist() if len(r.time) else [],
+            }
             if fem is not None and model != "fem":
                 d = lateral_difference(r, fem)
                 row["rms_to_fem_um"] = float(np.sqrt(np.mean(d**2)))
@@ -58,8 +62,13 @@ class Tiers:
 def lateral_difference(result, reference) -> np.ndarray:
     """(T, P, 2) um: result's lateral tips, interpolated to the reference's frame times, minus the
     reference's."""
-    tip = np.stack([np.stack([np.interp(reference.time, result.time, result.tip[:, p, c]) for c in range(2)], -1)
-                    for p in range(result.tip.shape[1])], 1)
+    tip = np.stack(
+        [
+            np.stack([np.interp(reference.time, result.time, result.tip[:, p, c]) for c in range(2)], -1)
+            for p in range(result.tip.shape[1])
+        ],
+        1,
+    )
     return tip - reference.tip[:, :, :2]
 
 
@@ -69,8 +78,17 @@ def _variant(scene, model: str, overrides=()):
 
     data = scene.model_dump(mode="json", exclude_none=True)
     name = scene.simulation.name
-    return load_scene(data, [*overrides, f"simulation.model={model}", f"simulation.name={name}-{model}",
-                             "output.usd=false", "output.xdmf=false", "output.plots=false"])
+    return load_scene(
+        data,
+        [
+            *overrides,
+            f"simulation.model={model}",
+            f"simulation.name={name}-{model}",
+            "output.usd=false",
+            "output.xdmf=false",
+            "output.plots=false",
+        ],
+    )
 
 
 def _stored_fem(path: Path, scene):
@@ -88,12 +106,24 @@ def _stored_fem(path: Path, scene):
     if str(data["attrs"].get("scene", "")) != scene_to_toml(scene) or not data["status/complete"][0]:
         return None
     names = [v.decode() if isinstance(v, bytes) else str(v) for v in data["structure_names"]]
-    return Result(name=scene.simulation.name, time=data["time"], tip=data["tip"], twist=data["twist"], structure_names=names,
-                  rest_centers=data["rest_centers"], effects=data["effects"], files={"h5": path},
-                  wall_time=float(data["status/wall_time"][0]), complete=True, device=str(data["attrs"].get("device", "")))
+    return Result(
+        name=scene.simulation.name,
+        time=data["time"],
+        tip=data["tip"],
+        twist=data["twist"],
+        structure_names=names,
+        rest_centers=data["rest_centers"],
+        effects=data["effects"],
+        files={"h5": path},
+        wall_time=float(data["status/wall_time"][0]),
+        complete=True,
+        device=str(data["attrs"].get("device", "")),
+    )
 
 
-def run_tiers(scene, models=MODELS, overrides=(), out_dir="results", device=None, reuse: bool = True, plot: bool = True) -> Tiers:
+def run_tiers(
+    scene, models=MODELS, overrides=(), out_dir="results", device=None, reuse: bool = True, plot: bool = True
+) -> Tiers:
     """Run `scene` (path, dict or Scene) with each of `models`; plot and summarise (module docstring)."""
     import lcewarp
     from lcewarp.scene import Scene, SceneError, load_scene
@@ -135,7 +165,13 @@ def plot_tiers(tiers: Tiers, path, max_posts: int = 4) -> Path:
             style = LINE_STYLES.get(model, "-")
             ax_x.plot(r.time, r.tip[:, p, 0], style, color=colour, label=label)
             ax_y.plot(r.time, r.tip[:, p, 1], style, color=colour)
-            ax_top.plot(r.tip[:, p, 0], r.tip[:, p, 1], style, color=colour, label=(r.structure_names[p] if model == next(iter(tiers.results)) else None))
+            ax_top.plot(
+                r.tip[:, p, 0],
+                r.tip[:, p, 1],
+                style,
+                color=colour,
+                label=(r.structure_names[p] if model == next(iter(tiers.results)) else None),
+            )
     ax_x.set(xlabel="time (s)", ylabel="tip x (um)", title="tip x")
     ax_y.set(xlabel="time (s)", ylabel="tip y (um)", title="tip y")
     ax_top.set(xlabel="tip x (um)", ylabel="tip y (um)", title="top view")
@@ -143,7 +179,10 @@ def plot_tiers(tiers: Tiers, path, max_posts: int = 4) -> Path:
     ax_x.legend(fontsize="small", loc="best")
     ax_top.legend(fontsize="small", loc="best")
     skipped = "; ".join(f"{m} skipped" for m in tiers.skipped)
-    fig.suptitle(f"{tiers.name}: fidelity tiers (solid FE, dashed discrete, dotted analytic)" + (f" - {skipped}" if skipped else ""))
+    fig.suptitle(
+        f"{tiers.name}: fidelity tiers (solid FE, dashed discrete, dotted analytic)"
+        + (f" - {skipped}" if skipped else "")
+    )
     path = Path(path)
     fig.savefig(path, dpi=110)
     return path
@@ -176,12 +215,23 @@ def _discrete_defaults(scene) -> dict:
     thetas = np.degrees(np.arccos(np.clip(np.abs(posts.directors[:, 2]), 0.0, 1.0)))
     p_light, _ = beam_defaults(posts.sizes, posts.heights, thetas, scene_material(scene))
     r = scene.reduced
-    return {"l_shadow": r.l_shadow, "p_light": float(r.p_light if r.p_light is not None else np.mean(p_light)),
-            "response_time": r.resolved_response_time(), "delta_non": r.delta_non, "k_x": r.k_x, "k_y": r.k_y}
+    return {
+        "l_shadow": r.l_shadow,
+        "p_light": float(r.p_light if r.p_light is not None else np.mean(p_light)),
+        "response_time": r.resolved_response_time(),
+        "delta_non": r.delta_non,
+        "k_x": r.k_x,
+        "k_y": r.k_y,
+    }
 
 
-def fit_discrete(references, parameters=FIT_PARAMETERS, start: dict | None = None, max_iterations: int = 15,
-                 device: str | None = "cpu") -> FitResult:
+def fit_discrete(
+    references,
+    parameters=FIT_PARAMETERS,
+    start: dict | None = None,
+    max_iterations: int = 15,
+    device: str | None = "cpu",
+) -> FitResult:
     """Least-squares fit of discrete-model parameters to reference runs.
 
     references: list of (scene, reference Result) - typically the FE runs of pairs and strings (the
@@ -237,21 +287,35 @@ def fit_discrete(references, parameters=FIT_PARAMETERS, start: dict | None = Non
     per_scene, offset = {}, 0
     for scene, reference in references:
         n = reference.tip[:, :, :2].size
-        per_scene[scene.simulation.name] = rms(r[offset: offset + n])
+        per_scene[scene.simulation.name] = rms(r[offset : offset + n])
         offset += n
-    return FitResult(dict(zip(names, np.exp(x).tolist())), rms(r), x0, initial_rms, per_scene, iterations, evaluations,
-                     time.perf_counter() - started)
+    return FitResult(
+        dict(zip(names, np.exp(x).tolist())),
+        rms(r),
+        x0,
+        initial_rms,
+        per_scene,
+        iterations,
+        evaluations,
+        time.perf_counter() - started,
+    )
 
 
 def _tiers_command(args) -> int:
     out_dir = Path(args.out or "results")
     references = []
     for path in args.scenes:
-        tiers = run_tiers(path, models=args.models, overrides=args.set, out_dir=out_dir, device=args.device, reuse=not args.no_reuse)
+        tiers = run_tiers(
+            path, models=args.models, overrides=args.set, out_dir=out_dir, device=args.device, reuse=not args.no_reuse
+        )
         s = tiers.summary()
         print(f"{tiers.name}:")
         for model, row in s["models"].items():
-            extra = f", rms to fem {row['rms_to_fem_um']:.3g} um (max {row['max_to_fem_um']:.3g})" if "rms_to_fem_um" in row else ""
+            extra = (
+                f", rms to fem {row['rms_to_fem_um']:.3g} um (max {row['max_to_fem_um']:.3g})"
+                if "rms_to_fem_um" in row
+                else ""
+            )
             print(f"  {model:9s} {row['wall_time_s']:9.3f} s wall on {row['device']}{extra}")
         for model, why in tiers.skipped.items():
             print(f"  {model:9s} skipped: {why}")
@@ -268,8 +332,10 @@ def _tiers_command(args) -> int:
         fit = fit_discrete(references, args.fit or FIT_PARAMETERS)
         path = out_dir / "tiers-fit.json"
         path.write_text(json.dumps(fit.as_dict(), indent=2))
-        print(f"discrete fit to {len(references)} FE run(s): rms {fit.initial_rms_um:.3g} -> {fit.rms_um:.3g} um "
-              f"({fit.iterations} iterations, {fit.evaluations} evaluations, {fit.wall_time_s:.1f} s)")
+        print(
+            f"discrete fit to {len(references)} FE run(s): rms {fit.initial_rms_um:.3g} -> {fit.rms_um:.3g} um "
+            f"({fit.iterations} iterations, {fit.evaluations} evaluations, {fit.wall_time_s:.1f} s)"
+        )
         for name, value in fit.parameters.items():
             print(f"  {name} = {value:.4g}  (start {fit.initial[name]:.4g})")
         print(f"  fit: {path}")
@@ -287,13 +353,24 @@ def register(subparsers) -> None:
             raise argparse.ArgumentTypeError(f"{value!r} does not exist")
         return value
 
-    t = subparsers.add_parser("tiers", help="run a scene with the analytic, discrete and FE models side by side (and fit Model 3)")
+    t = subparsers.add_parser(
+        "tiers", help="run a scene with the analytic, discrete and FE models side by side (and fit Model 3)"
+    )
     t.add_argument("scenes", nargs="+", type=existing, help="scene TOML file(s)")
-    t.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS, help="models to run (default: all three)")
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene value for every model")
+    t.add_argument(
+        "--models", nargs="+", default=list(MODELS), choices=MODELS, help="models to run (default: all three)"
+    )
+    t.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene value for every model"
+    )
     t.add_argument("--out", default=None, help="output folder (default: results)")
     t.add_argument("--device", default=None, help="auto | cpu | cuda | cuda:N (default: the scene's)")
-    t.add_argument("--fit", nargs="*", default=None, metavar="PARAM",
-                   help=f"fit discrete parameters to the FE runs of the scenes (default: {' '.join(FIT_PARAMETERS)})")
+    t.add_argument(
+        "--fit",
+        nargs="*",
+        default=None,
+        metavar="PARAM",
+        help=f"fit discrete parameters to the FE runs of the scenes (default: {' '.join(FIT_PARAMETERS)})",
+    )
     t.add_argument("--no-reuse", action="store_true", help="rerun FE even where a stored run of the same scene exists")
     t.set_defaults(func=_tiers_command)
