@@ -46,6 +46,20 @@ class EffectsSection(BaseModel):
     skip_steady: bool = True
 
 
+@dataclass(frozen=True)
+class Effects:
+    """The physics a :class:`lcewarp.simulation.Simulation` runs (see the module docstring);
+    a scene's are its :class:`EffectPlan`'s decisions (:meth:`EffectPlan.effects`)."""
+
+    mechanics: bool = True
+    inter_shadowing: bool = True
+    self_shadowing: bool = True
+    photobleaching: bool = True
+    relaxation: bool = True
+    thermal_actuation: bool = False
+    skip_steady: bool = True
+
+
 @dataclass
 class EffectPlan:
     """Resolved effects: decisions[name] = {"ran": bool, "why": str}."""
@@ -57,6 +71,12 @@ class EffectPlan:
 
     def set(self, name: str, ran: bool, why: str) -> None:
         self.decisions[name] = {"ran": bool(ran), "why": why}
+
+    def effects(self) -> Effects:
+        """The switches a Simulation takes."""
+        from dataclasses import fields
+
+        return Effects(**{f.name: self.ran(f.name) for f in fields(Effects)})
 
 
 def tilt_bound(size: float, height: float, alpha_ratio: float, beta: float) -> float:

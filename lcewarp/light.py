@@ -80,6 +80,19 @@ def lamp_pair(
     return out
 
 
+def scene_lights(scene) -> list[DirectionalLight]:
+    """The lights of a scene's [[lights]] (lamp pairs expanded into their two sources)."""
+    lights = []
+    for k, section in enumerate(scene.lights):
+        name = section.name or f"light{k}"
+        on = [tuple(interval) for interval in section.on] if section.on is not None else None
+        if section.lamp_pair:
+            lights += lamp_pair(section.direction, section.intensity, section.half_angle, on, name)
+        else:
+            lights.append(DirectionalLight(section.direction, section.intensity, on, name))
+    return lights
+
+
 def ray_space(toward_light) -> optics.RaySpace:
     """The shear of kernels/optics.py RaySpace for rays along `toward_light` (unit 3-vector)."""
     d = np.asarray(toward_light, dtype=np.float64)

@@ -41,7 +41,7 @@ class Material:
     Photochemistry: beer_length l_B, um (5): attenuation length of fresh (all-trans) material;
     tau: cis-to-trans thermal relaxation time, s (120, the FE study's calibration), or
     "arrhenius": tau(T) = tau_reference * exp(Ea/R (1/T - 1/T_60C)) with Ea fitted to the measured
-    cis half-lives (see :func:`arrhenius_activation_energy`); gamma: Gamma, s^2/kg (1e-5), the
+    cis half-lives (see :func:`arrhenius_activation_energy`); tau_reference: tau at 60 C, s (120); gamma: Gamma, s^2/kg (1e-5), the
     excitation rate per W/m^2 (Gamma I is in 1/s).
     """
 
@@ -54,6 +54,7 @@ class Material:
     locking_free: bool = True
     beer_length: float = 5.0
     tau: float | str = 120.0
+    tau_reference: float = 120.0
     gamma: float = 1.0e-5
 
     def __post_init__(self):
@@ -103,12 +104,18 @@ class Material:
         """Gamma I per unit intensity, 1/s per mW/cm^2 (1 mW/cm^2 = 10 W/m^2): 1e-4 by default."""
         return self.gamma * 10.0
 
-    def relaxation_time(self, temperature: float = REFERENCE_TEMPERATURE, tau_reference: float = 120.0) -> float:
+    @classmethod
+    def from_section(cls, section) -> Material:
+        """The material of a scene's [material] section (:class:`lcewarp.scene.MaterialSection`)."""
+        names = ("kappa", "mu", "Im", "alpha_ratio", "beta", "beer_length", "tau", "tau_reference")
+        return cls(**{name: getattr(section, name) for name in names})
+
+    def relaxation_time(self, temperature: float = REFERENCE_TEMPERATURE) -> float:
         """Cis-to-trans relaxation time tau (s) at ``temperature`` (degC)."""
         if self.tau == "arrhenius":
             ea = arrhenius_activation_energy()
             t, t0 = temperature + 273.15, REFERENCE_TEMPERATURE + 273.15
-            return tau_reference * math.exp(ea / GAS_CONSTANT * (1.0 / t - 1.0 / t0))
+            return self.tau_reference * math.exp(ea / GAS_CONSTANT * (1.0 / t - 1.0 / t0))
         return float(self.tau)
 
     def kernel_params(self) -> MaterialParams:

@@ -82,6 +82,13 @@ class SolverOptions:
     preconditioner: str = "multigrid"  # "multigrid" (voxel meshes; else block Jacobi) | "jacobi"
     stiffness_precision: str = "float64"  # "float64" | "float32"
 
+    @classmethod
+    def from_settings(cls, settings) -> SolverOptions:
+        """The scene's solver settings ([simulation] rtol, preconditioner, stiffness_precision)."""
+        return cls(
+            rtol=settings.rtol, preconditioner=settings.preconditioner, stiffness_precision=settings.stiffness_precision
+        )
+
     def __post_init__(self):
         if self.preconditioner not in ("multigrid", "jacobi"):
             raise ValueError(f"preconditioner must be 'multigrid' or 'jacobi', got {self.preconditioner!r}")

@@ -1,12 +1,15 @@
-"""Running a scene: build the model, step it in time, record frames, resume.
+"""Running a scene: one time loop over the scene's engine, frames recorded as they are made.
 
     result = lcewarp.run("scenes/fig3a-dancing.toml")          # files under output.dir
     result = lcewarp.run(scene_dict, write_files=False)       # arrays only, nothing on disk
 
-The time loop steps by simulation.dt, cut at frame times (output.frame_every) and, inside the
-step, at light switches. Frames go to the HDF5 result as they are made; Ctrl-C or a failed step
-leaves a valid file holding every frame so far, and ``resume=True`` continues from its last
-frame. USD, XDMF and plots are written from the HDF5 file at the end.
+:func:`run` builds the engine of the scene's model (:mod:`lcewarp.engine`: finite elements,
+analytic or discrete) and :func:`time_loop` advances it from frame time to frame time
+(output.frame_every; the engine steps by simulation.dt inside, cut at light switches). Frames go
+to the HDF5 result as they are made; Ctrl-C, SIGTERM or a failed step leave a valid file holding
+every frame so far, and ``resume=True`` continues from its last frame with the wall time and the
+run log carried on. An existing result is replaced only with ``overwrite=True``. USD, XDMF and
+plots are written from the HDF5 file at the end.
 """
 
 from __future__ import annotations
@@ -27,7 +30,11 @@ from lcewarp.scene import Scene, SceneError, load_scene, scene_to_toml
 @dataclass
 class Result:
     """Arrays of a run. time (T,) s; tip (T, P, 3) um; twist (T, P) deg; fields: name -> (T, N, ...);
-    effects: what ran and why; files: paths written; wall_time s; complete: the run reached its end."""
+    effects: what ran and why; files: paths written; wall_time s (of the whole run, resumed parts
+    included); complete: the run reached its end; device: in words; log: the finite-element
+    model's StepLog (None otherwise); resumed_at: the time (s) a resumed run continued from (None:
+    a fresh run); frames_in_file: frames in the result file; nothing_to_do: the run was complete
+    on disk already and nothing was computed (the arrays are the file's)."""
 
     name: str
     time: np.ndarray
@@ -42,177 +49,64 @@ class Result:
     complete: bool = False
     device: str = ""
     log: object = None
+    resumed_at: float | None = None
+    frames_in_file: int = 0
+    nothing_to_do: bool = False
 
+    @classmethod
+    def from_file(cls, path: str | Path, nothing_to_do: bool = False) -> Result:
+        """The Result a result file holds (its written frames; fields as recorded)."""
+        from lcewarp.record.hdf5 import read_result
 
-@dataclass
-class Setup:
-    """Everything built from a scene before the first step."""
-
-    scene: Scene
-    mesh: object
-    model: object
-    simulation: object
-    lights: list
-    names: list
-    rest_centers: np.ndarray
-    effects: dict
-    surface_nodes: np.ndarray  # boundary nodes (indices into the mesh's nodes)
-    surface_quads: np.ndarray  # boundary quads as indices into surface_nodes
-
-
-def build(scene: Scene, device: str | None = None) -> Setup:
-    """Scene -> mesh, model, lights and the time stepper (raises SceneError for what only shows
-    at build time, e.g. a mesh too large for the device)."""
-    from lcewarp.device import resolve_device
-    from lcewarp.effects import plan_effects, structure_geometry
-    from lcewarp.geometry import build_hex_mesh
-    from lcewarp.geometry.build import structures_from_scene
-    from lcewarp.light import DirectionalLight, lamp_pair
-    from lcewarp.material import Material
-    from lcewarp.mechanics import SolverOptions
-    from lcewarp.model import Model
-    from lcewarp.simulation import Simulation
-
-    if scene.simulation.model != "fem":
-        raise SceneError(f"simulation.model = {scene.simulation.model!r} is not available yet; use 'fem'")
-    sim = scene.simulation
-    try:
-        device = resolve_device(device or sim.device)
-    except ValueError as err:
-        raise SceneError(f"simulation.device: {err}") from None
-    _check_memory(estimated_hexes(scene), device)  # before voxelizing anything
-    try:
-        structures, names, rest_centers = structures_from_scene(scene)
-    except ValueError as err:
-        raise SceneError(str(err)) from None
-    _check_memory(sum(int(s.cells.sum()) for s in structures), device)
-    mesh = build_hex_mesh(structures)
-    m = scene.material
-    material = Material(
-        kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta, beer_length=m.beer_length, tau=m.tau
-    )
-    model = Model(mesh, material, device=device)
-    lights = []
-    for k, l in enumerate(scene.lights):
-        name = l.name or f"light{k}"
-        on = [tuple(iv) for iv in l.on] if l.on is not None else None
-        lights += (
-            lamp_pair(l.direction, l.intensity, l.half_angle, on, name)
-            if l.lamp_pair
-            else [DirectionalLight(l.direction, l.intensity, on, name)]
-        )
-    plan = plan_effects(scene, mesh, *structure_geometry(mesh))
-    effects = plan.decisions
-    simulation = Simulation(
-        model,
-        lights,
-        temperature=sim.temperature,
-        mechanics=plan.ran("mechanics"),
-        inter_shadowing=plan.ran("inter_shadowing"),
-        self_shadowing=plan.ran("self_shadowing"),
-        photobleaching=plan.ran("photobleaching"),
-        relaxation=plan.ran("relaxation"),
-        coupling=sim.coupling,
-        solver_options=SolverOptions(
-            rtol=sim.rtol, preconditioner=sim.preconditioner, stiffness_precision=sim.stiffness_precision
-        ),
-        tau_reference=m.tau_reference,
-        temperature_schedule=sim.temperature_schedule,
-        thermal_actuation=plan.ran("thermal_actuation"),
-        skip_steady=plan.ran("skip_steady"),
-        light_transport=sim.light_transport,
-        light_cutoff=sim.light_cutoff,
-    )
-    surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
-    return Setup(
-        scene,
-        mesh,
-        model,
-        simulation,
-        lights,
-        names,
-        rest_centers,
-        effects,
-        surface_nodes,
-        surface_quads.reshape(-1, 4),
-    )
-
-
-# Device memory per hex and per node of the model and solver (bytes), measured from the arrays
-# they allocate (float64 mechanics): stiffness blocks and the per-Gauss-point stiffness factors
-# (8 x 280 bytes, EquilibriumSolver.gauss_terms) dominate.
-BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4 + 8 * 280
-BYTES_PER_NODE = 27 * 72 + 20 * 24 + 72 + 64
-
-
-def estimated_hexes(scene: Scene) -> int:
-    """Hexes the scene will voxelize into, from its dimensions alone (no voxelization)."""
-    total = 0.0
-    for st in scene.structures:
-        v = getattr(st, "voxel", None) or scene.simulation.voxel
-        if st.type == "post":
-            total += (st.size / v) ** 2 * st.height / v
-        elif st.type == "array":
-            total += sum((p.size / v) ** 2 * p.height / v for p in st.expand()[1])
-        elif st.type == "jointed":
-            arms = {"T": 2, "L": 2, "V": 2, "X": 4}.get(st.shape, getattr(st, "fronds", 5) + 1)
-            total += arms * st.arm_length * st.width * st.thickness / v**3
-    return int(total)
-
-
-def _check_memory(hexes: int, device: str) -> None:
-    """Refuse a mesh that would not fit the device, before any heavy work."""
-    import warp as wp
-
-    need = hexes * (BYTES_PER_HEX + BYTES_PER_NODE)  # about one node per hex in voxel solids
-    d = wp.get_device(device)
-    if d.is_cuda:
-        available = d.total_memory
-    else:
-        import os
-
-        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    if need > 0.8 * available:
-        raise SceneError(
-            f"the scene needs about {need / 2**30:.1f} GiB for {hexes:,} hexes, more than 80% of the "
-            f"{available / 2**30:.1f} GiB of {device}; use a larger simulation.voxel or fewer structures"
+        data = read_result(path)
+        names = [v.decode() if isinstance(v, bytes) else str(v) for v in np.atleast_1d(data["structure_names"])]
+        fields = {k.split("/", 1)[1]: v for k, v in data.items() if k.startswith("fields/")}
+        return cls(
+            name=str(data["attrs"].get("name", Path(path).stem)),
+            time=data["time"],
+            tip=data["tip"],
+            twist=data["twist"],
+            structure_names=names,
+            rest_centers=data["rest_centers"],
+            fields=fields,
+            effects=data["effects"],
+            files={"h5": Path(path)},
+            wall_time=float(data["status/wall_time"][0]),
+            complete=bool(data["status/complete"][0]),
+            device=str(data["attrs"].get("device", "")),
+            frames_in_file=len(data["time"]),
+            nothing_to_do=nothing_to_do,
         )
 
 
-def _header(setup: Setup, fields):
-    from lcewarp.record.hdf5 import ResultHeader
-
-    mesh = setup.mesh
+def result_header(engine, fields: list):
+    """The fixed part of a result file: the engine's geometry, the lights and the run's metadata."""
     import warp as wp
 
     from lcewarp import __version__
-    from lcewarp.device import device_description
+    from lcewarp.record.hdf5 import ResultHeader
 
-    scene = setup.scene
+    scene, lights = engine.scene, engine.lights
     attrs = {
         "name": scene.simulation.name,
         "scene": scene_to_toml(scene),
         "lcewarp_version": __version__,
         "warp_version": wp.__version__,
-        "device": f"{device_description(setup.model.device)} ({setup.model.device})",
+        "device": engine.device,
         "dt": scene.simulation.dt,
         "duration": scene.simulation.duration,
         "frame_every": scene.output.frame_every,
-        "effects": json.dumps(setup.effects),
+        "effects": json.dumps(engine.effects),
+        **engine.attributes(),
     }
     return ResultHeader(
-        rest_positions=mesh.rest_positions,
-        hexes=mesh.hexes,
-        structure_of_node=mesh.structure_of_node,
-        structure_names=setup.names,
-        rest_centers=setup.rest_centers,
-        surface_nodes=setup.surface_nodes,
-        surface_quads=setup.surface_quads,
-        structure_of_quad=mesh.structure_of_element[mesh.boundary_element],
-        light_directions=[l.direction for l in setup.lights],
-        light_intensities=[l.intensity for l in setup.lights],
-        light_names=[l.name for l in setup.lights],
-        light_on_intervals=[l.on for l in setup.lights],
+        **engine.geometry(),
+        structure_names=engine.structure_names,
+        rest_centers=engine.rest_centers,
+        light_directions=[light.direction for light in lights],
+        light_intensities=[light.intensity for light in lights],
+        light_names=[light.name for light in lights],
+        light_on_intervals=[light.on for light in lights],
         fields=list(fields),
         attrs=attrs,
     )
@@ -234,143 +128,162 @@ def run(
     out_dir: str | Path | None = None,
     write_files: bool = True,
     resume: bool = False,
+    overwrite: bool = False,
     progress: bool = False,
 ) -> Result:
     """Run a scene (object, TOML path or dict). Returns the :class:`Result`; with write_files,
-    also the HDF5 result (and USD, XDMF, plots as the scene's [output] asks) under out_dir."""
+    also the HDF5 result (and USD, XDMF, plots as the scene's [output] asks) under out_dir.
+
+    An existing result is never replaced unless ``overwrite``; ``resume`` continues it from its
+    last frame (a complete one is left untouched: ``Result.nothing_to_do``)."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene, overrides)
     elif overrides:
         scene = load_scene(scene.model_dump(mode="json", exclude_none=True), overrides)
-    if scene.simulation.model != "fem":
-        from lcewarp.reduced import run_reduced
+    h5_path = Path(out_dir or scene.output.dir) / f"{scene.simulation.name}.h5" if write_files else None
+    start = _starting_point(scene, h5_path, resume, overwrite)  # before any work
+    if start == "complete":
+        return Result.from_file(h5_path, nothing_to_do=True)
+    from lcewarp.engine import build_engine
 
-        return run_reduced(
-            scene, device=device, out_dir=Path(out_dir or scene.output.dir), write_files=write_files, progress=progress
-        )
-    setup = build(scene, device)
-    return _time_loop(setup, Path(out_dir or scene.output.dir), write_files, resume, progress)
+    engine = build_engine(scene, device)
+    if start is not None and not engine.resumable:
+        start = None  # a reduced model runs again from t = 0
+    return time_loop(engine, h5_path, start, progress)
 
 
-def _time_loop(setup: Setup, out_dir: Path, write_files: bool, resume: bool, progress: bool) -> Result:
-    import warp as wp
+def _starting_point(scene: Scene, h5_path: Path | None, resume: bool, overwrite: bool):
+    """None (a fresh run), "complete" (resume: nothing to do) or the Checkpoint to resume from;
+    SceneError for a result that may not be replaced or was written for another scene."""
+    from lcewarp.record.hdf5 import read_checkpoint, result_status
 
-    from lcewarp.observables import TopFaces
-    from lcewarp.record.hdf5 import Frame, ResultWriter, read_checkpoint
+    if h5_path is None or not h5_path.exists():
+        return None
+    if h5_path.is_dir():
+        raise SceneError(f"output: {h5_path} is a folder, where the result file goes; rename it or change output.dir")
+    if overwrite and not resume:
+        return None
+    try:
+        complete, frames, stored_scene = result_status(h5_path)
+    except (OSError, KeyError):
+        if resume:
+            return None  # killed while the file was being created: start afresh
+        raise SceneError(f"output: {h5_path} exists and is no lcewarp result; remove it or use --overwrite") from None
+    if not resume:
+        what = "a complete result" if complete else f"an incomplete result ({frames} frames)"
+        hint = "" if complete else " or --resume to continue it"
+        raise SceneError(f"output: {h5_path} exists, {what}; use --overwrite to replace it{hint}")
+    if stored_scene != scene_to_toml(scene):
+        raise SceneError(f"--resume: {h5_path} was written for a different scene; remove it or run without --resume")
+    if complete:
+        return "complete"
+    try:
+        return read_checkpoint(h5_path)
+    except ValueError:
+        return None  # killed before its first checkpoint: start afresh
+
+
+def time_loop(engine, h5_path: Path | None, checkpoint=None, progress: bool = False) -> Result:
+    """The one time loop: frames at frame_times(duration, frame_every), the engine advanced from
+    each to the next, every frame recorded (to the file as it is made, if h5_path). A checkpoint
+    continues an earlier run of the same scene from its last frame."""
+    from lcewarp.record.hdf5 import ResultWriter
     from lcewarp.simulation import StepFailed
-    from lcewarp.state import State
 
-    scene, model, simulation = setup.scene, setup.model, setup.simulation
+    scene = engine.scene
     fields = list(dict.fromkeys(scene.output.fields))
     times = frame_times(scene.simulation.duration, scene.output.frame_every)
-    h5_path = out_dir / f"{scene.simulation.name}.h5"
-    state = State(model)
-    first = 0
-    writer = None
-    if write_files:
-        checkpoint = None
-        if resume and h5_path.exists():
-            try:
-                checkpoint = read_checkpoint(h5_path)
-            except ValueError:
-                checkpoint = None  # killed before its first checkpoint: start afresh
-        if checkpoint is not None:
-            t0, positions, trans, frames, scene_text, shape_history = checkpoint
-            if scene_text != scene_to_toml(scene):
-                raise SceneError(
-                    f"--resume: {h5_path} was written for a different scene; remove it or run without --resume"
-                )
-            state.positions.assign(positions)
-            state.trans_fraction.assign(trans)
-            state.time = t0
-            if simulation.shape_history is not None:
-                simulation.shape_history.restore(shape_history, state.positions)
-            first = frames
-            writer = ResultWriter(h5_path, resume=True, frames=frames)
-        else:
-            writer = ResultWriter(h5_path, _header(setup, fields))
-    surface_nodes = setup.surface_nodes
-    top = TopFaces(model.mesh)
-    recorded = {k: [] for k in ("time", "tip", "twist")}
-    recorded_fields = {n: [] for n in fields}
-
-    def record():
-        simulation.update_light(state)
-        # .numpy() of a CPU array is a view of the live state: copy what is kept.
-        x = state.positions.numpy().copy()
-        trans = state.trans_fraction.numpy().copy()
-        tip, twist = top.measure(x)
-        values = {
-            "positions": x,
-            "trans_fraction": trans,
-            "intensity": state.intensity.numpy().copy() if "intensity" in fields else None,
-        }
-        frame = Frame(
-            time=state.time,
-            tip=tip,
-            twist=twist,
-            surface_positions=x[surface_nodes].astype(np.float32),
-            surface_trans_fraction=trans[surface_nodes].astype(np.float32),
-            light_on=np.array([l.is_on(state.time) for l in setup.lights], dtype=np.int8),
-            positions=x,
-            trans_fraction=trans,
-            fields={n: values[n] for n in fields},
-            shape_history=simulation.shape_history.snapshot()
-            if writer is not None and simulation.shape_history
-            else None,
-        )
-        if writer is not None:
-            writer.append(frame)
-        for k in recorded:
-            recorded[k].append(getattr(frame, k))
-        for n in fields:
-            recorded_fields[n].append(frame.fields[n])
-
-    guard = RunGuard(writer, _progress(progress, scene, times[-1], state.time), simulation.log.as_dict)
-    bar = guard.bar
-    steps = 0
+    recorder = Recorder(fields)
+    first, writer = 0, None
+    if checkpoint is not None:
+        engine.restore(checkpoint)
+        first = checkpoint.frames
+        recorder.read(h5_path, first)
+        writer = ResultWriter(h5_path, resume=True, frames=first)
+    elif h5_path is not None:
+        writer = ResultWriter(h5_path, result_header(engine, fields))
+    bar = _Progress(scene, float(times[-1]), float(times[max(first - 1, 0)])) if progress else None
+    guard = RunGuard(writer, bar, engine.log)
     with guard:
         if first == 0:
-            record()
+            recorder.add(engine.frame(fields), writer)
         for target in times[max(first, 1) :]:
-            while state.time < target - 1e-9 * max(target, 1.0):
-                dt = min(scene.simulation.dt, target - state.time)
-                try:
-                    simulation.step(state, dt)
-                except StepFailed as err:
-                    raise StepFailed(
-                        f"{scene.simulation.name}: step {steps + 1}: {err}; the {len(recorded['time'])} "
-                        f"frames written so far are kept"
-                    ) from err
-                steps += 1
-                if bar is not None:
-                    bar.update(state.time, time.perf_counter() - guard.start)
-            state.time = float(target)
-            record()
+            try:
+                engine.advance(float(target), on_step=bar.update if bar is not None else None)
+            except StepFailed as err:
+                raise StepFailed(f"{err}; the {recorder.count} frames written so far are kept") from err
+            recorder.add(engine.frame(fields), writer)
         guard.complete = True
     files = {}
-    if write_files:
-        files["h5"] = h5_path
-        files.update(_derived_outputs(scene, h5_path))
-    result = Result(
-        name=scene.simulation.name,
-        time=np.array(recorded["time"]),
-        tip=np.array(recorded["tip"]),
-        twist=np.array(recorded["twist"]),
-        structure_names=setup.names,
-        rest_centers=setup.rest_centers,
-        fields={n: np.array(v) for n, v in recorded_fields.items()},
-        effects=setup.effects,
-        files=files,
-        wall_time=guard.wall,
-        complete=guard.complete,
-        device=model.device,
-        log=simulation.log,
-    )
+    if h5_path is not None:
+        files = {"h5": h5_path, **_derived_outputs(scene, h5_path, engine)}
+    result = recorder.result(engine, files, guard)
+    if checkpoint is not None:
+        result.resumed_at, result.wall_time = checkpoint.time, checkpoint.wall_time + guard.wall
     if guard.interrupted is not None:
         raise RunInterrupted(result) from guard.interrupted
-    wp.synchronize_device(model.device)
+    _synchronize(engine)
     return result
+
+
+def _synchronize(engine) -> None:
+    model = getattr(engine, "model", None)
+    device = getattr(model, "device", None)
+    if isinstance(device, str):
+        import warp as wp
+
+        wp.synchronize_device(device)
+
+
+class Recorder:
+    """The frames of a run kept in memory (time, tip, twist, the asked-for fields) and written to
+    the result file as they are made."""
+
+    def __init__(self, fields: list):
+        self.fields = fields
+        self.series = {"time": [], "tip": [], "twist": []}
+        self.field_values = {n: [] for n in fields}
+
+    @property
+    def count(self) -> int:
+        return len(self.series["time"])
+
+    def add(self, frame, writer) -> None:
+        if writer is not None:
+            writer.append(frame)
+        for name, values in self.series.items():
+            values.append(getattr(frame, name))
+        for name in self.fields:
+            self.field_values[name].append(frame.fields[name])
+
+    def read(self, h5_path: Path, frames: int) -> None:
+        """The first frames of a result being resumed, so that the Result holds the whole run."""
+        from lcewarp.record.hdf5 import open_for_reading
+
+        with open_for_reading(h5_path) as f:
+            for name, values in self.series.items():
+                values.extend(np.asarray(f[name][:frames]))
+            for name in self.fields:
+                self.field_values[name].extend(np.asarray(f[f"fields/{name}"][:frames]))
+
+    def result(self, engine, files: dict, guard) -> Result:
+        P = len(engine.structure_names)
+        return Result(
+            name=engine.scene.simulation.name,
+            time=np.array(self.series["time"], dtype=np.float64),
+            tip=np.array(self.series["tip"], dtype=np.float64).reshape(-1, P, 3),
+            twist=np.array(self.series["twist"], dtype=np.float64).reshape(-1, P),
+            structure_names=engine.structure_names,
+            rest_centers=engine.rest_centers,
+            fields={n: np.array(v) for n, v in self.field_values.items()},
+            effects=engine.effects,
+            files=files,
+            wall_time=guard.wall,
+            complete=guard.complete,
+            device=engine.device,
+            log=getattr(getattr(engine, "simulation", None), "log", None),
+            frames_in_file=self.count if files else 0,
+        )
 
 
 def sigterm_as_interrupt():
@@ -425,11 +338,12 @@ class RunInterrupted(KeyboardInterrupt):
         self.result = result
 
 
-def _derived_outputs(scene: Scene, h5_path: Path) -> dict:
-    """USD, XDMF and plots from the HDF5 result, as [output] asks (recorders are optional)."""
+def _derived_outputs(scene: Scene, h5_path: Path, engine) -> dict:
+    """USD, XDMF and plots from the HDF5 result, as [output] asks (recorders are optional). The
+    XDMF sidecar is the finite-element mesh's: the reduced models have no hexes."""
     files = {}
     out = scene.output
-    if out.xdmf:
+    if out.xdmf and scene.simulation.model == "fem":
         from lcewarp.record.xdmf import write_xdmf
 
         files["xdmf"] = write_xdmf(h5_path)
@@ -440,11 +354,13 @@ def _derived_outputs(scene: Scene, h5_path: Path) -> dict:
     if out.plots:
         from lcewarp.record.plots import plot_result
 
-        files["plots"] = plot_result(h5_path)
+        files["plots"] = plot_result(h5_path) + engine.extra_plots(h5_path)
     return files
 
 
 class _Progress:
+    """The progress bar of a run, in simulated seconds."""
+
     def __init__(self, scene: Scene, end: float, start: float):
         from tqdm import tqdm
 
@@ -456,12 +372,8 @@ class _Progress:
             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]",
         )
 
-    def update(self, t: float, wall: float) -> None:
+    def update(self, t: float) -> None:
         self.bar.update(t - self.bar.n)
 
     def close(self) -> None:
         self.bar.close()
-
-
-def _progress(enabled: bool, scene: Scene, end: float, start: float):
-    return _Progress(scene, end, start) if enabled else None

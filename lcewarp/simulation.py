@@ -20,7 +20,7 @@ Couplings:
   equilibrium(n_t,n+1). Twice the light and mechanics work of ``split``.
 
 Steps are cut at light switching times. A sub-step whose equilibrium fails is halved (up to
-``max_subdivisions`` times, logged); beyond that :class:`StepFailed` names the time, dt and the
+``MAX_SUBDIVISIONS`` times, logged); beyond that :class:`StepFailed` names the time, dt and the
 structure with the largest residual.
 """
 
@@ -33,12 +33,12 @@ import numpy as np
 import warp as wp
 
 from lcewarp.chemistry import Isomerization
-from lcewarp.effects import order_parameter, temperature_at
+from lcewarp.effects import Effects, order_parameter, temperature_at
 from lcewarp.kernels.isomerization import average_fields, split_error_estimate
 from lcewarp.kernels.linalg import extrapolate_to
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
-from lcewarp.scene import MaterialSection, SimulationSection
+from lcewarp.scene import SimulationSection
 
 COUPLINGS = ("split", "predictor-corrector")
 REST_CIS_TOLERANCE = 1e-6  # below this cis fraction everywhere, a dark structure is at rest
@@ -69,6 +69,12 @@ class StepLog:
 
     def as_dict(self) -> dict:
         return {k: (v if not isinstance(v, list) else [list(x) for x in v]) for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_dict(cls, stored: dict) -> StepLog:
+        """The log as_dict() gave (a resumed run continues the log of the run it resumes)."""
+        known = {k: v for k, v in stored.items() if k in cls.__dataclass_fields__}
+        return cls(**{k: ([tuple(x) for x in v] if isinstance(v, list) else v) for k, v in known.items()})
 
 
 class ShapeHistory:
@@ -141,79 +147,65 @@ class ShapeHistory:
             self.record(t1, positions)
 
 
-# The scene's defaults are the API's: one place (lcewarp/scene.py) says what a run does unless told.
-_SCENE_DEFAULTS = SimulationSection()
-_MATERIAL_DEFAULTS = MaterialSection()
+@dataclass
+class StepFlags:
+    """What the stepping remembers between sub-steps (reset by a fresh Simulation).
+
+    lights_were_on: whether a light was on in the last sub-step (None before the first);
+    split_dt: dt of the last lit split step, s, for the step-error estimate (None after a switch);
+    dark_time: skipped dark time not yet applied to the trans fraction, s; max_cis_bound: upper
+    bound of the cis fraction while dark (inf: unknown); solved_order_scale: the order scale of
+    the last equilibrium solve; shape_current: the shape is solved for the current trans fraction.
+    """
+
+    lights_were_on: bool | None = None
+    split_dt: float | None = None
+    dark_time: float = 0.0
+    max_cis_bound: float = math.inf
+    solved_order_scale: float | None = None
+    shape_current: bool = False
 
 
 class Simulation:
     """Advances a :class:`State` of a model under lights.
 
-    temperature: start temperature, degC; temperature_schedule: [(t s, T degC), ...] piecewise
-    linear (None: constant); mechanics: solve for the shape; inter_shadowing, self_shadowing,
-    photobleaching: see LightTransport; relaxation: thermal relaxation (False: tau = infinity);
-    temperature_dependence: tau(T) by Arrhenius (material.tau = "arrhenius"); thermal_actuation:
-    bulk order loss S(T)/S(T0) as the temperature changes; skip_steady: see module docstring;
-    coupling: 'split' | 'predictor-corrector'; tau_reference: tau at 60 C (s); light_transport:
-    'march' | 'surface_march' | 'recursion'; light_cutoff: rays stop where their light falls below this fraction of
-    the incident (LightTransport's max_optical_depth = ln(1/light_cutoff)).
+    settings: the scene's [simulation] section (:class:`lcewarp.scene.SimulationSection`; default
+    its defaults): start temperature and temperature schedule, coupling, solver tolerance,
+    preconditioner, stiffness precision, light transport and light cutoff. effects: which physics
+    runs (:class:`lcewarp.effects.Effects`; default all but thermal actuation), normally the
+    scene's effect plan. The material (with tau and tau_reference) is the model's.
     """
 
-    def __init__(
-        self,
-        model,
-        lights,
-        temperature: float = _SCENE_DEFAULTS.temperature,
-        mechanics: bool = True,
-        shadowing: bool | None = None,
-        photobleaching: bool = True,
-        relaxation: bool = True,
-        coupling: str = _SCENE_DEFAULTS.coupling,
-        solver_options: SolverOptions | None = None,
-        tau_reference: float = _MATERIAL_DEFAULTS.tau_reference,
-        max_subdivisions: int = 5,
-        inter_shadowing: bool = True,
-        self_shadowing: bool = True,
-        temperature_schedule=None,
-        thermal_actuation: bool = False,
-        skip_steady: bool = True,
-        check_jacobian: bool = True,
-        light_transport: str = _SCENE_DEFAULTS.light_transport,
-        light_cutoff: float = _SCENE_DEFAULTS.light_cutoff,
-    ):
-        if coupling not in COUPLINGS:
-            raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
-        if shadowing is not None:
-            inter_shadowing = self_shadowing = bool(shadowing)
+    MAX_SUBDIVISIONS = 5  # halvings of a sub-step whose equilibrium solve fails
+    CHECK_JACOBIAN = True  # log the smallest det F after every solve (one reduction)
+
+    def __init__(self, model, lights, settings: SimulationSection | None = None, effects: Effects | None = None):
+        settings = settings if settings is not None else SimulationSection()
+        effects = effects if effects is not None else Effects()
         self.model = model
-        self.coupling = coupling
-        self.max_subdivisions = max_subdivisions
-        self.temperature = temperature
-        self.temperature_schedule = temperature_schedule
-        self.thermal_actuation = thermal_actuation
-        self.relaxation = relaxation
-        self.tau_reference = tau_reference
-        self.skip_steady = skip_steady
-        self.check_jacobian = check_jacobian
-        self._previous_dt = None  # dt of the last lit split step (for the step-error estimate)
-        self._order_reference = order_parameter(temperature_at(temperature_schedule, temperature, 0.0))
+        self.settings = settings
+        self.effects = effects
+        self.coupling = settings.coupling
+        self.temperature = settings.temperature
+        self.temperature_schedule = settings.temperature_schedule
+        self.thermal_actuation = effects.thermal_actuation
+        self.relaxation = effects.relaxation
+        self.skip_steady = effects.skip_steady
+        self._order_reference = order_parameter(temperature_at(self.temperature_schedule, self.temperature, 0.0))
         self.light = LightTransport(
             model,
             lights,
-            photobleaching=photobleaching,
-            inter_shadowing=inter_shadowing,
-            self_shadowing=self_shadowing,
-            transport=light_transport,
-            max_optical_depth=math.log(1.0 / light_cutoff),
+            photobleaching=effects.photobleaching,
+            inter_shadowing=effects.inter_shadowing,
+            self_shadowing=effects.self_shadowing,
+            transport=settings.light_transport,
+            max_optical_depth=math.log(1.0 / settings.light_cutoff),
         )
         self.chemistry = Isomerization(model, self._relaxation_time(0.0), model.material.excitation_per_intensity)
-        self.solver = EquilibriumSolver(model, solver_options) if mechanics else None
-        self.shape_history = ShapeHistory(model) if mechanics else None
+        self.solver = EquilibriumSolver(model, SolverOptions.from_settings(settings)) if effects.mechanics else None
+        self.shape_history = ShapeHistory(model) if effects.mechanics else None
         self.log = StepLog()
-        self._dark_time = 0.0  # skipped dark time not yet applied to the trans fraction, s
-        self._max_cis_bound = math.inf  # upper bound of the cis fraction while dark, or inf
-        self._solved_order_scale = None
-        self._shape_current = mechanics is False  # the first step solves once, whatever the start
+        self.flags = StepFlags(shape_current=not effects.mechanics)  # the first step solves once
         with wp.ScopedDevice(model.device):
             self._intensity_start = wp.zeros(model.node_count, dtype=wp.float64)
             self._intensity_previous = wp.zeros(model.node_count, dtype=wp.float64)
@@ -232,7 +224,7 @@ class Simulation:
     def _relaxation_time(self, t: float) -> float:
         if not self.relaxation:
             return math.inf
-        return self.model.material.relaxation_time(self.temperature_now(t), self.tau_reference)
+        return self.model.material.relaxation_time(self.temperature_now(t))
 
     def _order_scale(self, t: float) -> float:
         if not self.thermal_actuation or self._order_reference <= 0.0:
@@ -273,7 +265,7 @@ class Simulation:
             wp.copy(state.trans_fraction, self._trans_start)
             wp.copy(state.positions, self._positions_start)
             self.light.invalidate()
-            if depth >= self.max_subdivisions:
+            if depth >= self.MAX_SUBDIVISIONS:
                 raise StepFailed(
                     f"equilibrium solve failed at t = {state.time:.6g} s with dt = {dt:.3g} s after {depth} "
                     f"subdivisions (structure {self._worst_structure(state)!r}): {err}"
@@ -302,9 +294,9 @@ class Simulation:
         report = self.solver.solve(state, guess=self.shape_history.extrapolate(t))
         self.shape_history.record(t, state.positions)
         self.log.extrapolated_starts += int(report.started_from_guess)
-        self._solved_order_scale = self.solver.order_scale
-        self._shape_current = True
-        if self.check_jacobian:
+        self.flags.solved_order_scale = self.solver.order_scale
+        self.flags.shape_current = True
+        if self.CHECK_JACOBIAN:
             self.log.min_jacobian = min(self.log.min_jacobian, self.solver.min_jacobian(state.positions))
         self.log.mechanics_solves += 1
         energies = np.asarray(report.energies)
@@ -323,12 +315,12 @@ class Simulation:
         )
         self.log.chemistry_steps += 1
         self.light.invalidate()
-        self._shape_current = self.solver is None
+        self.flags.shape_current = self.solver is None
 
     def _check_step_error(self, state) -> None:
         """Estimate the local error of the last split step from how much the light changed over
         it, and log a warning when it exceeds STEP_ERROR_WARNING (dt too large for the front)."""
-        if self._previous_dt is None:
+        if self.flags.split_dt is None:
             return
         self._step_error.zero_()
         wp.launch(
@@ -339,7 +331,7 @@ class Simulation:
                 state.intensity,
                 self._intensity_previous,
                 self.chemistry.excitation_per_intensity,
-                self._previous_dt,
+                self.flags.split_dt,
             ],
             outputs=[self._step_error],
             device=self.model.device,
@@ -347,49 +339,49 @@ class Simulation:
         estimate = float(self._step_error.numpy()[0])
         self.log.max_step_error = max(self.log.max_step_error, estimate)
         if estimate > STEP_ERROR_WARNING:
-            self.log.step_warnings.append((state.time, self._previous_dt, estimate))
+            self.log.step_warnings.append((state.time, self.flags.split_dt, estimate))
 
     def _apply_dark_time(self, state) -> None:
         """Apply the relaxation of skipped dark steps exactly (one kernel, I = 0)."""
-        if self._dark_time > 0.0:
-            settled = self._shape_current
-            self._advance_chemistry(state, self._zero_intensity, self._dark_time, state.time)
-            self._dark_time = 0.0
+        if self.flags.dark_time > 0.0:
+            settled = self.flags.shape_current
+            self._advance_chemistry(state, self._zero_intensity, self.flags.dark_time, state.time)
+            self.flags.dark_time = 0.0
             # The cis fraction was below REST_CIS_TOLERANCE: the solved shape is still at rest.
-            self._shape_current = settled
+            self.flags.shape_current = settled
 
     def _substep(self, state, dt: float) -> None:
         t_mid = state.time + 0.5 * dt
         self.log.substeps += 1
         on = self.light.lights_on(t_mid)
-        if on != getattr(self, "_previous_on", None):
-            self._previous_dt = None  # a light switched: the intensity jump is no step error
-        self._previous_on = on
-        temperature_changes = self.thermal_actuation and self._order_scale(state.time + dt) != self._solved_order_scale
+        if on != self.flags.lights_were_on:
+            self.flags.split_dt = None  # a light switched: the intensity jump is no step error
+        self.flags.lights_were_on = on
+        temperature_changes = self.thermal_actuation and self._order_scale(state.time + dt) != self.flags.solved_order_scale
         if not on:
-            settled = self._shape_current and not temperature_changes
+            settled = self.flags.shape_current and not temperature_changes
             if settled and not self.relaxation:
                 self.log.steady_skips += 1  # dark, no relaxation: nothing changes
                 return
-            if settled and self.skip_steady and self._max_cis_bound < REST_CIS_TOLERANCE:
-                self._dark_time += dt  # at rest: defer the (exact) relaxation
-                self._max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
+            if settled and self.skip_steady and self.flags.max_cis_bound < REST_CIS_TOLERANCE:
+                self.flags.dark_time += dt  # at rest: defer the (exact) relaxation
+                self.flags.max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
                 self.log.steady_skips += 1
                 return
             if self.relaxation:
-                if not math.isfinite(self._max_cis_bound):
-                    self._max_cis_bound = float(1.0 - state.trans_fraction.numpy().min())
+                if not math.isfinite(self.flags.max_cis_bound):
+                    self.flags.max_cis_bound = float(1.0 - state.trans_fraction.numpy().min())
                 self._advance_chemistry(state, self._zero_intensity, dt, t_mid)
-                self._max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
+                self.flags.max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
             self._equilibrate(state, state.time + dt)
             return
-        self._max_cis_bound = math.inf
+        self.flags.max_cis_bound = math.inf
         self.light.update(state, t_mid)
         self.log.light_updates += 1
         if self.coupling == "split":
             self._check_step_error(state)
             wp.copy(self._intensity_previous, state.intensity)
-            self._previous_dt = dt
+            self.flags.split_dt = dt
             self._advance_chemistry(state, state.intensity, dt, t_mid)
             self._equilibrate(state, state.time + dt)
             self.light.invalidate()

@@ -18,7 +18,7 @@ from lcewarp.geometry.arrays import (
     square_layout,
     string_layout,
 )
-from lcewarp.runner import build
+from lcewarp.engine import build
 from lcewarp.scene import SceneError, load_scene
 
 OUTPUT = {"frame_every": 2.0, "fields": ["intensity"], "usd": False, "xdmf": False, "plots": False}

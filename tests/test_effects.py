@@ -8,13 +8,13 @@ import pytest
 import warp as wp
 
 import lcewarp
-from lcewarp.effects import order_parameter, structure_geometry
+from lcewarp.effects import Effects, order_parameter, structure_geometry
 from lcewarp.geometry import build_hex_mesh, post_structure
 from lcewarp.light import DirectionalLight
 from lcewarp.material import Material
 from lcewarp.model import Model
 from lcewarp.observables import TopFaces
-from lcewarp.scene import load_scene
+from lcewarp.scene import SimulationSection, load_scene
 from lcewarp.simulation import Simulation
 from lcewarp.state import State
 
@@ -50,7 +50,7 @@ def scene(**kw):
 
 
 def plan_for(s):
-    from lcewarp.runner import build
+    from lcewarp.engine import build
 
     return build(s, "cpu").effects
 
@@ -102,7 +102,11 @@ def test_non_convex_and_convex_structures_are_told_apart():
 def test_disabled_effects_launch_none_of_their_kernels(launches):
     model = small_post()
     # Optics and chemistry only: no element kernel at all.
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0)], mechanics=False, shadowing=False)
+    sim = Simulation(
+        model,
+        [DirectionalLight((-1.0, 0.0, 0.0), 50.0)],
+        effects=Effects(mechanics=False, inter_shadowing=False, self_shadowing=False),
+    )
     state = State(model)
     sim.step(state, 2.0)
     assert launches["march_optical_depth"] == 1 and launches["advance_trans_fraction"] == 1
@@ -112,7 +116,9 @@ def test_disabled_effects_launch_none_of_their_kernels(launches):
 
 def test_no_light_and_no_relaxation_means_no_work(launches):
     model = small_post()
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0, on=[(100.0, 200.0)])], relaxation=False)
+    sim = Simulation(
+        model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0, on=[(100.0, 200.0)])], effects=Effects(relaxation=False)
+    )
     state = State(model)
     sim.step(state, 1.0)  # the first step solves once (nothing to do: dark, fresh)
     launches.clear()
@@ -123,7 +129,9 @@ def test_no_light_and_no_relaxation_means_no_work(launches):
 
 def test_relaxation_disabled_and_light_always_on_launches_no_dark_relaxation(launches):
     model = small_post()
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0)], relaxation=False, mechanics=False)
+    sim = Simulation(
+        model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0)], effects=Effects(relaxation=False, mechanics=False)
+    )
     state = State(model)
     for _ in range(3):
         sim.step(state, 1.0)
@@ -152,9 +160,9 @@ def test_relaxed_dark_structure_skips_its_steps_and_relaxes_exactly(launches):
     assert np.abs(tip).max() < 1e-4
 
 
-def _tips(model, **effects):
+def _tips(model, light_transport="surface_march", **effects):
     lights = [DirectionalLight((-1.0, 0.0, 0.0), 300.0)]
-    sim = Simulation(model, lights, **effects)
+    sim = Simulation(model, lights, SimulationSection(light_transport=light_transport), Effects(**effects))
     state = State(model)
     for _ in range(3):
         sim.step(state, 2.0)

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 
 import lcewarp
+from lcewarp.record.hdf5 import read_result
+from lcewarp.record.xdmf import write_xdmf
 from lcewarp.scene import SceneError, load_scene
 
 HARD = Path(__file__).resolve().parents[1] / "scenes" / "hard"
@@ -228,11 +230,16 @@ def test_kill_9_keeps_every_frame_and_resume_finishes(tmp_path):
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    with h5py.File(h5, "r", libver="latest", swmr=True) as f:
+    with h5py.File(h5, "r", swmr=True) as f:  # the way the README opens a killed run's file
         kept = f["time"].shape[0]
         assert kept >= 8 and np.all(np.diff(f["time"][:kept]) > 0)
         assert f["tip"].shape[0] >= kept and np.all(np.isfinite(f["tip"][:kept]))
         assert f["status/complete"][0] == 0
+    # The project's readers open it as it is, and leave it as it is.
+    before = h5.read_bytes()
+    assert len(read_result(h5)["time"]) == kept
+    assert write_xdmf(h5).exists()
+    assert h5.read_bytes() == before
     done = subprocess.run(args + ["--resume"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     reference = lcewarp.run(load_scene(scene, overrides), write_files=False)

@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 import warp as wp
 
+from lcewarp.effects import Effects
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
 from lcewarp.kernels import optics
 from lcewarp.light import DirectionalLight, LightTransport, faces_along, lamp_pair, ray_space
 from lcewarp.material import CIS_HALF_LIVES, Material
 from lcewarp.model import Model
 from lcewarp.observables import TopFaces
+from lcewarp.scene import SimulationSection
 from lcewarp.simulation import Simulation
 from lcewarp.state import State
 
@@ -65,7 +67,12 @@ def test_light_cutoff_drops_only_light_below_it(device):
     exact = (30.0 - X[:, 0]) / L_B  # light from +x through fresh material: depth 0 ... 12
     cutoff = 1e-3
     cap = math.log(1.0 / cutoff)
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 1.0)], mechanics=False, light_cutoff=cutoff)
+    sim = Simulation(
+        model,
+        [DirectionalLight((-1.0, 0.0, 0.0), 1.0)],
+        SimulationSection(light_cutoff=cutoff),
+        Effects(mechanics=False),
+    )
     sim.light.optical_depths(State(model), [0])
     depth = sim.light.optical_depth[0].numpy()
     shallow, deep = exact <= cap, exact > cap + 0.61
@@ -345,7 +352,7 @@ def test_photostationary_state_at_the_lit_surface(device):
     """Long illumination: surface n_t -> 1 / (1 + I0 / I_s), I_s = 1 / (Gamma tau)."""
     model = post(device, size=12.0, height=9.0)
     I0 = 100.0
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), I0)], mechanics=False)
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), I0)], effects=Effects(mechanics=False))
     state = State(model)
     for _ in range(20):
         sim.step(state, 100.0)
@@ -357,7 +364,9 @@ def test_photostationary_state_at_the_lit_surface(device):
 
 def test_cis_fraction_relaxes_with_time_constant_tau(device):
     model = post(device, size=6.0, height=9.0)
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0, on=[(0.0, 30.0)])], mechanics=False)
+    sim = Simulation(
+        model, [DirectionalLight((-1.0, 0.0, 0.0), 50.0, on=[(0.0, 30.0)])], effects=Effects(mechanics=False)
+    )
     state = State(model)
     sim.step(state, 30.0)
     cis0 = 1.0 - state.trans_fraction.numpy()
@@ -371,7 +380,7 @@ def test_steps_are_cut_at_light_switches(device):
     """One 100 s step over a light that is on for [10, 40) gives the exact exposure of 30 s."""
     model = post(device, size=6.0, height=6.0)
     light = DirectionalLight((-1.0, 0.0, 0.0), 80.0, on=[(10.0, 40.0)])
-    sim = Simulation(model, [light], mechanics=False, relaxation=False)
+    sim = Simulation(model, [light], effects=Effects(mechanics=False, relaxation=False))
     state = State(model)
     sim.step(state, 100.0)
     surface = np.isclose(model.mesh.rest_positions[:, 0], 3.0)
@@ -412,7 +421,7 @@ def test_post_bends_towards_the_light_and_relaxes_when_dark(device):
 def _trajectory(model, coupling, dt, duration=16.0):
     # Slightly downward light: with exactly horizontal light the top face is grazing, and its
     # first tilt switches the top nodes from shaded to lit, a kink that hides the time order.
-    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, -0.3), 400.0)], coupling=coupling)
+    sim = Simulation(model, [DirectionalLight((-1.0, 0.0, -0.3), 400.0)], SimulationSection(coupling=coupling))
     state = State(model)
     top = TopFaces(model.mesh)
     out = []
@@ -440,13 +449,12 @@ def test_extrapolated_start_changes_only_the_cost_of_a_step(device, coupling):
     """Each equilibrium solve may start from the shape extrapolated from the last two: the
     trajectory is the same to the solver tolerance, and a smoothly moving front costs fewer PCG
     iterations; across the light switching off the guess is refused or harmless."""
-    from lcewarp.mechanics import SolverOptions
 
     runs = {}
     for extrapolate in (True, False):
         model = post(device, size=12.0, height=60.0)
         light = DirectionalLight((-1.0, 0.0, -0.3), 115.0, on=[(0.0, 8.0)])
-        sim = Simulation(model, [light], coupling=coupling, solver_options=SolverOptions(rtol=1e-9))
+        sim = Simulation(model, [light], SimulationSection(coupling=coupling, rtol=1e-9))
         if not extrapolate:
             sim.shape_history.extrapolate = lambda t: None
         state, top, tips = State(model), TopFaces(model.mesh), []

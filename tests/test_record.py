@@ -316,7 +316,9 @@ def test_xdmf_sidecar(tmp_path, with_positions):
     assert xdmf_path == tmp_path / "xdmf_run.xdmf"
     root = ET.parse(xdmf_path).getroot()
     assert root.tag == "Xdmf" and root.get("Version") == "3.0"
-    (series,) = root.find("Domain").findall("Grid")
+    collections = {g.get("Name"): g for g in root.find("Domain").findall("Grid")}
+    assert set(collections) == {"surface", "volume"}
+    series = collections["volume"]
     assert series.get("GridType") == "Collection" and series.get("CollectionType") == "Temporal"
     grids = series.findall("Grid")
     assert len(grids) == 5
@@ -388,7 +390,7 @@ def test_files_of_the_simulators_writer(tmp_path):
     mesh = _meshes(stage)[1]
     surface_node = np.array(mesh.GetPrim().GetAttribute("lcewarp:surfaceNode").Get())
     np.testing.assert_array_equal(np.array(mesh.GetPointsAttr().Get(4)), data["surface_positions"][4, surface_node])
-    grids = ET.parse(write_xdmf(h5_path)).getroot().find("Domain/Grid").findall("Grid")
+    grids = ET.parse(write_xdmf(h5_path)).getroot().find("Domain/Grid[@Name='volume']").findall("Grid")
     assert len(grids) == 5
     with h5py.File(h5_path, "r") as f:
         for t, grid in enumerate(grids):

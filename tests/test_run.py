@@ -122,3 +122,62 @@ def test_resume_drops_a_frame_written_after_the_last_checkpoint(tmp_path, monkey
     resumed = read_result(path)
     assert np.array_equal(resumed["time"], reference.time)
     assert np.array_equal(resumed["tip"], reference.tip)
+
+
+def _interrupt_at_step(monkeypatch, n):
+    calls = {"n": 0}
+    original = Simulation.step
+
+    def interrupted_step(self, state, dt):
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise KeyboardInterrupt
+        return original(self, state, dt)
+
+    monkeypatch.setattr(Simulation, "step", interrupted_step)
+    return original
+
+
+def test_an_existing_result_is_replaced_only_when_asked(tmp_path, monkeypatch):
+    first = lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
+    before = first.files["h5"].read_bytes()
+    with pytest.raises(lcewarp.scene.SceneError, match="exists, a complete result; use --overwrite"):
+        lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
+    assert first.files["h5"].read_bytes() == before
+    again = lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path, overwrite=True)
+    assert again.complete and again.resumed_at is None and not again.nothing_to_do
+    # An incomplete result points to --resume.
+    original = _interrupt_at_step(monkeypatch, 2)
+    with pytest.raises(RunInterrupted):
+        lcewarp.run(tiny_scene(name="cut"), out_dir=tmp_path)
+    monkeypatch.setattr(Simulation, "step", original)
+    with pytest.raises(lcewarp.scene.SceneError, match=r"incomplete result \(2 frames\).*--resume"):
+        lcewarp.run(tiny_scene(name="cut"), out_dir=tmp_path)
+
+
+def test_resume_of_a_complete_run_leaves_the_file_byte_for_byte(tmp_path):
+    first = lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
+    before = first.files["h5"].read_bytes()
+    again = lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path, resume=True)
+    assert again.nothing_to_do and again.complete
+    assert first.files["h5"].read_bytes() == before
+    assert np.array_equal(again.tip, first.tip) and np.array_equal(again.time, first.time)
+    assert again.wall_time == pytest.approx(first.wall_time)
+
+
+def test_a_resumed_run_keeps_wall_time_and_log_cumulative(tmp_path, monkeypatch):
+    reference = lcewarp.run(tiny_scene(), write_files=False)
+    original = _interrupt_at_step(monkeypatch, 4)
+    with pytest.raises(RunInterrupted):
+        lcewarp.run(tiny_scene(), out_dir=tmp_path)
+    monkeypatch.setattr(Simulation, "step", original)
+    cut = read_result(tmp_path / "tiny.h5")
+    resumed = lcewarp.run(tiny_scene(), out_dir=tmp_path, resume=True)
+    assert resumed.resumed_at == pytest.approx(6.0) and resumed.frames_in_file == len(reference.time)
+    assert np.array_equal(resumed.time, reference.time) and np.array_equal(resumed.tip, reference.tip)
+    stored = read_result(tmp_path / "tiny.h5")
+    assert stored["status/wall_time"][0] > cut["status/wall_time"][0] > 0.0
+    assert stored["status/wall_time"][0] == pytest.approx(resumed.wall_time)
+    # The solver's effort of both parts adds up to the uninterrupted run's (the same solves).
+    for counter in ("mechanics_solves", "newton_iterations", "cg_iterations", "substeps", "chemistry_steps"):
+        assert stored["log"][counter] == getattr(reference.log, counter) > cut["log"][counter]

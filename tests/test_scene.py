@@ -120,7 +120,8 @@ def test_more_malformed_scenes_fail_early():
 
 
 def test_a_mesh_beyond_device_memory_is_refused_before_voxelizing():
-    from lcewarp.runner import build, estimated_hexes
+    from lcewarp.engine import build
+    from lcewarp.preflight import estimated_hexes
 
     scene = load_scene(
         minimal(

@@ -254,13 +254,13 @@ class FailRuns(WorkerPlugin):
     def setup(self, worker):
         import lcewarp.runner
 
-        self.original = original = lcewarp.runner._time_loop
+        self.original = original = lcewarp.runner.time_loop
         always, once, invalid, folder = self.always, self.once, self.invalid, self.folder
 
-        def time_loop(setup, *args, **kwargs):
+        def time_loop(engine, *args, **kwargs):
             from lcewarp.scene import SceneError
 
-            name = setup.scene.simulation.name
+            name = engine.scene.simulation.name
             if name in invalid:
                 raise SceneError(f"injected: {name} needs more memory than the device has")
             if name in always:
@@ -272,14 +272,14 @@ class FailRuns(WorkerPlugin):
                     pass
                 else:
                     raise RuntimeError(f"injected first-attempt failure of {name}")
-            return original(setup, *args, **kwargs)
+            return original(engine, *args, **kwargs)
 
-        lcewarp.runner._time_loop = time_loop
+        lcewarp.runner.time_loop = time_loop
 
     def teardown(self, worker):
         import lcewarp.runner
 
-        lcewarp.runner._time_loop = self.original
+        lcewarp.runner.time_loop = self.original
 
 
 def test_a_worker_killed_mid_run_is_replaced_and_the_sweep_completes(client, tmp_path):

@@ -119,12 +119,14 @@ class ResultWriter:
             self.frames = int(self.file["time"].shape[0]) if frames is None else frames
             self._truncate(self.frames)
             self.fields = [n for n in FIELD_SHAPES if f"fields/{n}" in self.file]
+            self.previous_wall_time = float(self.file["status/wall_time"][0])
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.file = create_file(self.path)
             self._create(header)
             self.frames = 0
             self.fields = list(header.fields)
+            self.previous_wall_time = 0.0
         self.file.swmr_mode = True
 
     def _create(self, h: ResultHeader) -> None:
@@ -226,8 +228,10 @@ class ResultWriter:
         self.frames = k + 1
 
     def close(self, complete: bool, wall_time: float, log: dict | None = None) -> None:
+        """Mark the file complete or not; wall_time (s) is this writer's, added to the time of the
+        runs it resumed; log is the whole run's (the resumed run's log continues the stored one)."""
         self.file["status/complete"][0] = int(complete)
-        self.file["status/wall_time"][0] = wall_time
+        self.file["status/wall_time"][0] = self.previous_wall_time + wall_time
         if log is not None and "status/log" in self.file:
             text = json.dumps(log).encode()[: LOG_BYTES - 1]
             buf = np.zeros(LOG_BYTES, dtype=np.uint8)
@@ -237,18 +241,30 @@ class ResultWriter:
         self.file.close()
 
 
-def read_checkpoint(path: str | Path):
-    """(time s, positions (N, 3), trans_fraction (N,), frames, scene TOML, shape history) of a
-    result file: the state of its checkpoint, the number of frames up to it, and the shape
-    history as Frame.shape_history (None if not stored: format 1 and 2 files, or none yet)."""
+@dataclass
+class Checkpoint:
+    """The state a result file can be resumed from. time s (of the last frame it covers);
+    positions (N, 3) um; trans_fraction (N,); frames: frames up to it; scene: the TOML text the run
+    was written for; shape_history: as Frame.shape_history (None if not stored: format 1 and 2
+    files, or none yet); log: the run log so far (dict); wall_time: the wall time so far, s."""
+
+    time: float
+    positions: np.ndarray
+    trans_fraction: np.ndarray
+    frames: int
+    scene: str
+    shape_history: tuple | None
+    log: dict
+    wall_time: float
+
+
+def read_checkpoint(path: str | Path) -> Checkpoint:
+    """The newest complete checkpoint of a result file (ValueError if none was written)."""
     with open_for_reading(path) as f:
         times = f["time"][...]
         slot, checkpoint_time = checkpoint_slot(f)
-        frames = (
-            int(np.count_nonzero(times <= checkpoint_time + 1e-12 * max(1.0, abs(checkpoint_time))))
-            if len(times)
-            else 0
-        )
+        tolerance = 1e-12 * max(1.0, abs(checkpoint_time))
+        frames = int(np.count_nonzero(times <= checkpoint_time + tolerance)) if len(times) else 0
         if frames == 0 or slot < 0:
             raise ValueError(f"{path}: no frame was written; nothing to resume from")
         single = f["checkpoint/positions"].ndim == 2  # format 1: one slot
@@ -257,14 +273,27 @@ def read_checkpoint(path: str | Path):
             t0, t1 = f["checkpoint/history_time"][slot]
             if np.isfinite(t1):  # t0 NaN: only the shape at t1 (the checkpoint's own) was held
                 history = (float(t0), float(t1), f["checkpoint/previous_positions"][slot] if np.isfinite(t0) else None)
-        return (
-            float(times[frames - 1]),
-            f["checkpoint/positions"][...] if single else f["checkpoint/positions"][slot],
-            f["checkpoint/trans_fraction"][...] if single else f["checkpoint/trans_fraction"][slot],
-            frames,
-            str(f.attrs["scene"]),
-            history,
+        return Checkpoint(
+            time=float(times[frames - 1]),
+            positions=f["checkpoint/positions"][...] if single else f["checkpoint/positions"][slot],
+            trans_fraction=f["checkpoint/trans_fraction"][...] if single else f["checkpoint/trans_fraction"][slot],
+            frames=frames,
+            scene=str(f.attrs["scene"]),
+            shape_history=history,
+            log=_read_log(f),
+            wall_time=float(f["status/wall_time"][0]),
         )
+
+
+def _read_log(f: h5py.File) -> dict:
+    raw = f["status/log"][...].tobytes().rstrip(b"\0") if "status/log" in f else b""
+    return json.loads(raw) if raw else {}
+
+
+def result_status(path: str | Path) -> tuple[bool, int, str]:
+    """(complete, frames written, scene TOML text) of a result file."""
+    with open_for_reading(path) as f:
+        return bool(f["status/complete"][0]), int(f["time"].shape[0]), str(f.attrs.get("scene", ""))
 
 
 def checkpoint_slot(f: h5py.File) -> tuple[int, float]:
@@ -288,6 +317,5 @@ def read_result(path: str | Path) -> dict:
         f.visititems(visit)
         out["attrs"] = dict(f.attrs)
         out["effects"] = json.loads(f.attrs.get("effects", "{}"))
-        raw = f["status/log"][...].tobytes().rstrip(b"\0") if "status/log" in f else b""
-        out["log"] = json.loads(raw) if raw else {}
+        out["log"] = _read_log(f)
     return out

@@ -1,12 +1,12 @@
 """Reduced models: the analytic bimorph (SPEC Model 2) and the discrete array model (Model 3).
 
-    result = lcewarp.run(scene)          # simulation.model = "analytic" | "discrete" lands here
+    result = lcewarp.run(scene)          # simulation.model = "analytic" | "discrete" runs these
 
 Both are faster tiers of the same scenes as the finite-element model (``model = "fem"``): they
 take the posts (``type = "post"`` and the posts of ``type = "array"``), lights, material and the
 ``[reduced]`` section (lcewarp/reduced/config.py), and give the same output contract: a
 :class:`lcewarp.runner.Result` and, with write_files, the HDF5 result (tip, twist, a surface mesh of
-tilted prisms or cylinders per post for the USD stage and the plots; no hexes, so no XDMF).
+tilted prisms or cylinders per post for the USD stage, the XDMF surface grid and the plots; no hexes).
 
 - ``analytic`` (analytic.py): each square post on its own, the layer of depth l_B behind each lit
   face bends and shears the post (closed form or section balance); numpy, microseconds per frame.
@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PostArray", "run_reduced", "scene_lights", "scene_material", "scene_posts"]
+from lcewarp.record.hdf5 import Frame
+
+__all__ = ["PostArray", "ReducedEngine", "build_reduced", "scene_posts"]
 
 
 @dataclass
@@ -102,166 +102,83 @@ def scene_posts(scene) -> PostArray:
     )
 
 
-def scene_lights(scene) -> list:
-    """The scene's lights as :class:`lcewarp.light.DirectionalLight` (lamp pairs expanded)."""
-    from lcewarp.light import DirectionalLight, lamp_pair
+class ReducedEngine:
+    """A reduced model (:class:`AnalyticEngine` or :class:`DiscreteEngine`) as an engine of the
+    runner's time loop (:class:`lcewarp.engine.Engine`). Its result holds a surface mesh of tilted
+    prisms or cylinders per post and no hexes. Not resumable: a resumed run starts again from
+    t = 0, which costs these models milliseconds to seconds."""
 
-    lights = []
-    for k, l in enumerate(scene.lights):
-        name = l.name or f"light{k}"
-        on = [tuple(iv) for iv in l.on] if l.on is not None else None
-        lights += (
-            lamp_pair(l.direction, l.intensity, l.half_angle, on, name)
-            if l.lamp_pair
-            else [DirectionalLight(l.direction, l.intensity, on, name)]
+    resumable = False
+
+    def __init__(self, scene, model, posts: PostArray, lights: list, device: str):
+        self.scene, self.reduced_model, self.posts, self.lights, self.device = scene, model, posts, lights, device
+        self.structure_names, self.rest_centers = posts.names, posts.centers
+        self.time = 0.0
+
+    @property
+    def effects(self) -> dict:
+        return self.reduced_model.effects
+
+    def geometry(self) -> dict:
+        s = self.reduced_model.surface
+        return dict(
+            rest_positions=s.rest,
+            hexes=np.zeros((0, 8), dtype=np.int32),
+            structure_of_node=s.post,
+            surface_nodes=np.arange(len(s.rest)),
+            surface_quads=s.quads,
+            structure_of_quad=s.quad_post,
         )
-    return lights
+
+    def attributes(self) -> dict:
+        return {"model": self.scene.simulation.model, "reduced_parameters": json.dumps(self.reduced_model.parameters())}
+
+    def advance(self, t: float, on_step=None) -> None:
+        self.reduced_model.advance(float(t))
+        self.time = float(t)
+        if on_step is not None:
+            on_step(self.time)
+
+    def frame(self, fields: list) -> Frame:
+        tip, twist, x, trans, intensity = self.reduced_model.snapshot()
+        values = {"positions": x, "trans_fraction": trans, "intensity": intensity}
+        return Frame(
+            time=self.time,
+            tip=np.asarray(tip).reshape(len(self.posts), 3),
+            twist=np.asarray(twist).reshape(len(self.posts)),
+            surface_positions=x.astype(np.float32),
+            surface_trans_fraction=trans.astype(np.float32),
+            light_on=np.array([light.is_on(self.time) for light in self.lights], dtype=np.int8),
+            positions=x,
+            trans_fraction=trans,
+            fields={n: values[n] for n in fields},
+        )
+
+    def log(self) -> None:
+        return None
+
+    def restore(self, checkpoint) -> None:
+        raise NotImplementedError("the reduced models start again from t = 0")
+
+    def extra_plots(self, h5_path) -> list:
+        return self.reduced_model.extra_plots(h5_path)
 
 
-def scene_material(scene):
-    """:class:`lcewarp.material.Material` of the scene's [material] section."""
+def build_reduced(scene, device: str | None = None) -> ReducedEngine:
+    """The engine of a scene with simulation.model = "analytic" or "discrete" (device: the
+    resolved Warp device of the discrete model; the analytic model runs in numpy)."""
+    from lcewarp.light import scene_lights
     from lcewarp.material import Material
-
-    m = scene.material
-    return Material(
-        kappa=m.kappa, mu=m.mu, Im=m.Im, alpha_ratio=m.alpha_ratio, beta=m.beta, beer_length=m.beer_length, tau=m.tau
-    )
-
-
-def run_reduced(scene, device=None, out_dir: Path = Path("results"), write_files: bool = True, progress: bool = False):
-    """Run a scene with simulation.model = "analytic" or "discrete"; returns a
-    :class:`lcewarp.runner.Result` (time s, tip (T, P, 3) um, twist (T, P) deg, fields per surface
-    node) and, with write_files, ``<out_dir>/<name>.h5`` plus the USD stage and plots as the scene's
-    [output] asks (no XDMF: the reduced models have no hexes)."""
-    from lcewarp.runner import Result, RunGuard, RunInterrupted, _progress, frame_times
     from lcewarp.scene import SceneError
 
     model = scene.simulation.model
-    posts, lights, material = scene_posts(scene), scene_lights(scene), scene_material(scene)
+    posts, lights, material = scene_posts(scene), scene_lights(scene), Material.from_section(scene.material)
     if model == "analytic":
         from lcewarp.reduced.analytic import AnalyticEngine
 
-        engine = AnalyticEngine(scene, posts, lights, material)
-        device_name = "cpu (numpy)"
-    elif model == "discrete":
-        from lcewarp.device import resolve_device
+        return ReducedEngine(scene, AnalyticEngine(scene, posts, lights, material), posts, lights, "cpu (numpy)")
+    if model == "discrete":
         from lcewarp.reduced.discrete import DiscreteEngine
 
-        try:
-            device_name = resolve_device(device or scene.simulation.device)
-        except ValueError as err:
-            raise SceneError(f"simulation.device: {err}") from None
-        engine = DiscreteEngine(scene, posts, lights, material, device_name)
-    else:
-        raise SceneError(f"run_reduced: simulation.model = {model!r} is not a reduced model")
-
-    fields = list(dict.fromkeys(scene.output.fields))
-    times = frame_times(scene.simulation.duration, scene.output.frame_every)
-    h5_path = Path(out_dir) / f"{scene.simulation.name}.h5"
-    writer = None
-    if write_files:
-        from lcewarp.record.hdf5 import ResultWriter
-
-        writer = ResultWriter(h5_path, _header(scene, engine, posts, lights, fields, device_name))
-    recorded = {k: [] for k in ("time", "tip", "twist")}
-    recorded_fields = {n: [] for n in fields}
-    guard = RunGuard(writer, _progress(progress, scene, float(times[-1]), 0.0))
-    with guard:
-        for t in times:
-            engine.advance(float(t))
-            _record(engine, float(t), lights, fields, writer, recorded, recorded_fields)
-            if guard.bar is not None:
-                guard.bar.update(float(t), time.perf_counter() - guard.start)
-        guard.complete = True
-    files = {}
-    if write_files:
-        files["h5"] = h5_path
-        if scene.output.usd:
-            from lcewarp.record.usd import write_usd
-
-            files["usd"] = write_usd(h5_path)
-        if scene.output.plots:
-            from lcewarp.record.plots import plot_result
-
-            files["plots"] = plot_result(h5_path) + engine.extra_plots(h5_path)
-    result = Result(
-        name=scene.simulation.name,
-        time=np.array(recorded["time"]),
-        tip=np.array(recorded["tip"]).reshape(-1, len(posts), 3),
-        twist=np.array(recorded["twist"]).reshape(-1, len(posts)),
-        structure_names=posts.names,
-        rest_centers=posts.centers,
-        fields={n: np.array(v) for n, v in recorded_fields.items()},
-        effects=engine.effects,
-        files=files,
-        wall_time=guard.wall,
-        complete=guard.complete,
-        device=device_name,
-    )
-    if guard.interrupted is not None:
-        raise RunInterrupted(result) from guard.interrupted
-    return result
-
-
-def _record(engine, t, lights, fields, writer, recorded, recorded_fields) -> None:
-    from lcewarp.record.hdf5 import Frame
-
-    tip, twist, x, trans, intensity = engine.snapshot()
-    values = {"positions": x, "trans_fraction": trans, "intensity": intensity}
-    frame = Frame(
-        time=t,
-        tip=tip,
-        twist=twist,
-        surface_positions=x.astype(np.float32),
-        surface_trans_fraction=trans.astype(np.float32),
-        light_on=np.array([l.is_on(t) for l in lights], dtype=np.int8),
-        positions=x,
-        trans_fraction=trans,
-        fields={n: values[n] for n in fields},
-    )
-    if writer is not None:
-        writer.append(frame)
-    recorded["time"].append(t)
-    recorded["tip"].append(tip)
-    recorded["twist"].append(twist)
-    for n in fields:
-        recorded_fields[n].append(values[n])
-
-
-def _header(scene, engine, posts, lights, fields, device_name):
-    import warp as wp
-
-    from lcewarp import __version__
-    from lcewarp.record.hdf5 import ResultHeader
-    from lcewarp.scene import scene_to_toml
-
-    s = engine.surface
-    attrs = {
-        "name": scene.simulation.name,
-        "scene": scene_to_toml(scene),
-        "lcewarp_version": __version__,
-        "warp_version": wp.__version__,
-        "device": device_name,
-        "dt": scene.simulation.dt,
-        "duration": scene.simulation.duration,
-        "frame_every": scene.output.frame_every,
-        "effects": json.dumps(engine.effects),
-        "model": scene.simulation.model,
-        "reduced_parameters": json.dumps(engine.parameters()),
-    }
-    return ResultHeader(
-        rest_positions=s.rest,
-        hexes=np.zeros((0, 8), dtype=np.int32),
-        structure_of_node=s.post,
-        structure_names=posts.names,
-        rest_centers=posts.centers,
-        surface_nodes=np.arange(len(s.rest)),
-        surface_quads=s.quads,
-        structure_of_quad=s.quad_post,
-        light_directions=[l.direction for l in lights],
-        light_intensities=[l.intensity for l in lights],
-        light_names=[l.name for l in lights],
-        light_on_intervals=[l.on for l in lights],
-        fields=fields,
-        attrs=attrs,
-    )
+        return ReducedEngine(scene, DiscreteEngine(scene, posts, lights, material, device), posts, lights, device)
+    raise SceneError(f"simulation.model = {model!r} is not a reduced model")

@@ -410,7 +410,7 @@ def material_tau(scene, material) -> float:
     """Relaxation time tau (s) at the scene's temperature; inf with effects.relaxation = false."""
     if not getattr(scene.effects, "relaxation", True):
         return math.inf
-    return material.relaxation_time(scene.simulation.temperature, scene.material.tau_reference)
+    return material.relaxation_time(scene.simulation.temperature)
 
 
 def with_sinking(xy: np.ndarray, heights: np.ndarray) -> np.ndarray:

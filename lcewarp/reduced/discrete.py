@@ -642,7 +642,7 @@ def cylinder_surface(centers, radii, heights, segments: int) -> Surface:
 
 
 class DiscreteEngine:
-    """Model 3 on the posts of a scene (the run_reduced interface: advance, snapshot, surface)."""
+    """Model 3 on the posts of a scene (advance, snapshot, surface: see lcewarp.reduced.ReducedEngine)."""
 
     model = "discrete"
 

@@ -136,7 +136,9 @@ def run_tiers(
             variant = _variant(base, model, overrides if isinstance(scene, Scene) else ())
             if model == "fem":
                 stored = _stored_fem(out_dir / f"{variant.simulation.name}.h5", variant) if reuse else None
-                tiers.results[model] = stored or lcewarp.run(variant, device=device, out_dir=out_dir, write_files=True)
+                tiers.results[model] = stored or lcewarp.run(
+                    variant, device=device, out_dir=out_dir, write_files=True, overwrite=True
+                )
             else:
                 tiers.results[model] = lcewarp.run(variant, device=device, write_files=False)
         except SceneError as err:
@@ -208,12 +210,13 @@ class FitResult:
 
 def _discrete_defaults(scene) -> dict:
     """The discrete model's resolved values of the fit parameters for a scene."""
-    from lcewarp.reduced import scene_material, scene_posts
+    from lcewarp.material import Material
+    from lcewarp.reduced import scene_posts
     from lcewarp.reduced.discrete import beam_defaults
 
     posts = scene_posts(scene)
     thetas = np.degrees(np.arccos(np.clip(np.abs(posts.directors[:, 2]), 0.0, 1.0)))
-    p_light, _ = beam_defaults(posts.sizes, posts.heights, thetas, scene_material(scene))
+    p_light, _ = beam_defaults(posts.sizes, posts.heights, thetas, Material.from_section(scene.material))
     r = scene.reduced
     return {
         "l_shadow": r.l_shadow,
