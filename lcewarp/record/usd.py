@@ -115,6 +115,27 @@ def _camera_transform(lo: np.ndarray, hi: np.ndarray, vertical_fov_deg: float):
     return m, distance, radius
 
 
+def _checked_surface(path: Path, surface_quads, structure_of_quad, structure_names, surface_nodes_count, frame_every_s):
+    """The writer's inputs as arrays, or ValueError naming what is wrong."""
+    if path.suffix not in _SUFFIXES:
+        raise ValueError(f"USD path must end in {', '.join(_SUFFIXES)}, got {path.name!r}")
+    if not (np.isfinite(frame_every_s) and frame_every_s > 0.0):
+        raise ValueError(f"frame_every_s must be positive, got {frame_every_s}")
+    quads = np.asarray(surface_quads, dtype=np.int64)
+    owner = np.asarray(structure_of_quad, dtype=np.int64)
+    names = [str(n) for n in structure_names]
+    S, P = int(surface_nodes_count), len(names)
+    if quads.ndim != 2 or quads.shape[1] != 4 or len(quads) == 0:
+        raise ValueError(f"surface_quads must be (B, 4) with B > 0, got {quads.shape}")
+    if owner.shape != (len(quads),):
+        raise ValueError(f"structure_of_quad must be ({len(quads)},), got {owner.shape}")
+    if quads.size and (quads.min() < 0 or quads.max() >= S):
+        raise ValueError(f"surface_quads index outside 0..{S - 1}")
+    if owner.size and (owner.min() < 0 or owner.max() >= P):
+        raise ValueError(f"structure_of_quad outside 0..{P - 1}")
+    return quads, owner, names
+
+
 class UsdStageWriter:
     """Animated USD stage of one run, fed frame by frame (by the simulator or by :func:`write_usd`).
 
@@ -155,31 +176,37 @@ class UsdStageWriter:
         metadata: dict | None = None,
     ):
         self.path = Path(path)
-        if self.path.suffix not in _SUFFIXES:
-            raise ValueError(f"USD path must end in {', '.join(_SUFFIXES)}, got {self.path.name!r}")
-        if not (np.isfinite(frame_every_s) and frame_every_s > 0.0):
-            raise ValueError(f"frame_every_s must be positive, got {frame_every_s}")
-        quads = np.asarray(surface_quads, dtype=np.int64)
-        owner = np.asarray(structure_of_quad, dtype=np.int64)
-        names = [str(n) for n in structure_names]
+        quads, owner, names = _checked_surface(
+            self.path, surface_quads, structure_of_quad, structure_names, surface_nodes_count, frame_every_s
+        )
         S, P = int(surface_nodes_count), len(names)
-        if quads.ndim != 2 or quads.shape[1] != 4 or len(quads) == 0:
-            raise ValueError(f"surface_quads must be (B, 4) with B > 0, got {quads.shape}")
-        if owner.shape != (len(quads),):
-            raise ValueError(f"structure_of_quad must be ({len(quads)},), got {owner.shape}")
-        if quads.size and (quads.min() < 0 or quads.max() >= S):
-            raise ValueError(f"surface_quads index outside 0..{S - 1}")
-        if owner.size and (owner.min() < 0 or owner.max() >= P):
-            raise ValueError(f"structure_of_quad outside 0..{P - 1}")
         self.surface_nodes_count = S
         self.frame_every_s = float(frame_every_s)
         self.intensity_scale = float(intensity_scale)
         self.flush_bytes = int(flush_bytes)
         self._crate = self.path.suffix in _CRATE_SUFFIXES
+        local, quad_order, quad_starts, starts = self._index_points(quads, owner, S, P)
+        self.stage = self._create_stage(metadata)
+        self._define_meshes(names, local, quad_order, quad_starts, starts)
+        self._define_lights(lights)
+        M = len(self._gather)
+        self._points_buffer = np.empty((M, 3), dtype=np.float32)
+        self._colors_buffer = np.empty((M, 3), dtype=np.float32)
+        self._trans_buffer = np.empty(M, dtype=np.float32)
+        self._camera = UsdGeom.Camera.Define(self.stage, "/World/Camera") if camera else None
+        self._lo = np.full(3, np.inf)
+        self._hi = np.full(3, -np.inf)
+        self._last_code = None
+        self._pending_bytes = 0
+        self.frames_written = 0
+        self.closed = False
 
-        # Local point indexing per structure: the surface nodes its quads use, ascending. One
-        # (structure, node) key per used pair, sorted by structure then node, so each structure's
-        # nodes are one contiguous run of `_gather` and a frame needs a single gather.
+    def _index_points(self, quads, owner, S: int, P: int):
+        """Local point indexing per structure: the surface nodes its quads use, ascending. One
+        (structure, node) key per used pair, sorted by structure then node, so each structure's
+        nodes are one contiguous run of ``_gather`` and a frame needs a single gather. Returns
+        the quads' local corner indices, the quads ordered by structure with each structure's
+        start, and each structure's start in ``_gather``."""
         keys = np.unique((owner[:, None] * S + quads).reshape(-1))
         key_structure = keys // S
         self._gather = (keys % S).astype(np.int64)
@@ -192,10 +219,12 @@ class UsdStageWriter:
         self._meshed = np.nonzero(counts > 0)[0]
         self._starts = starts[self._meshed]
         self._ends = starts[self._meshed + 1]
+        return local, quad_order, quad_starts, starts
 
+    def _create_stage(self, metadata: dict | None) -> Usd.Stage:
+        """The stage: um, Z up, one time code per frame, the run's metadata in the root layer."""
         self._layer = self._create_layer()
-        self.stage = Usd.Stage.Open(self._layer)
-        stage = self.stage
+        stage = Usd.Stage.Open(self._layer)
         UsdGeom.SetStageMetersPerUnit(stage, 1e-6)
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
         stage.SetStartTimeCode(0.0)
@@ -211,7 +240,11 @@ class UsdStageWriter:
             "lcewarp:metadata": json.dumps(metadata or {}),
         }
         self._time_attr = world.GetPrim().CreateAttribute("lcewarp:time_s", Sdf.ValueTypeNames.Double, custom=True)
+        return stage
 
+    def _define_meshes(self, names, local, quad_order, quad_starts, starts) -> None:
+        """One Mesh prim per structure under /World/Structures, its quads fixed, points per frame."""
+        stage = self.stage
         UsdGeom.Scope.Define(stage, "/World/Structures")
         taken: set[str] = set()
         self.mesh_paths: list[Sdf.Path] = []
@@ -236,13 +269,15 @@ class UsdStageWriter:
             self._color_paths.append(color.GetAttr().GetPath())
             self._extent_paths.append(mesh.CreateExtentAttr().GetPath())
 
-        UsdGeom.Scope.Define(stage, "/World/Lights")
-        taken = set()
+    def _define_lights(self, lights) -> None:
+        """One DistantLight per light under /World/Lights, its intensity switched per frame."""
+        UsdGeom.Scope.Define(self.stage, "/World/Lights")
+        taken: set[str] = set()
         self._light_paths, self._light_intensity = [], []
         for k, light in enumerate(lights):
             name = str(light.get("name", f"light{k}"))
             irradiance = float(light["intensity"])
-            lux = UsdLux.DistantLight.Define(stage, f"/World/Lights/{prim_name(name, taken)}")
+            lux = UsdLux.DistantLight.Define(self.stage, f"/World/Lights/{prim_name(name, taken)}")
             UsdGeom.Xformable(lux).AddOrientOp(UsdGeom.XformOp.PrecisionFloat).Set(
                 rotation_from_minus_z(light["direction"])
             )
@@ -253,18 +288,6 @@ class UsdStageWriter:
             self._light_paths.append(lux.CreateIntensityAttr().GetPath())
             self._light_intensity.append(irradiance * self.intensity_scale)
         self._light_intensity = np.asarray(self._light_intensity, dtype=np.float64)
-
-        M = len(self._gather)
-        self._points_buffer = np.empty((M, 3), dtype=np.float32)
-        self._colors_buffer = np.empty((M, 3), dtype=np.float32)
-        self._trans_buffer = np.empty(M, dtype=np.float32)
-        self._camera = UsdGeom.Camera.Define(stage, "/World/Camera") if camera else None
-        self._lo = np.full(3, np.inf)
-        self._hi = np.full(3, -np.inf)
-        self._last_code = None
-        self._pending_bytes = 0
-        self.frames_written = 0
-        self.closed = False
 
     def _create_layer(self) -> Sdf.Layer:
         """A new layer at ``path``; an anonymous one (exported at close) when a layer with that
