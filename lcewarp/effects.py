@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-Auto = Union[bool, Literal["auto"]]
+Auto = bool | Literal["auto"]
 
 
 class EffectsSection(BaseModel):
@@ -145,10 +145,20 @@ def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, f
     convex[s]: whether structure s is convex at rest (posts of convex section); post_dims[s]:
     (size, height) um used for the tilt bound.
     """
-    e = scene.effects
     plan = EffectPlan()
-    lights = scene.lights
-    any_on = any(l.intensity > 0 for l in lights)
+    any_on = any(light.intensity > 0 for light in scene.lights)
+    _plan_switches(plan, scene, any_on)
+    material = scene.material
+    tilts = np.array([tilt_bound(size, height, material.alpha_ratio, material.beta) for size, height in post_dims])
+    directions = _source_directions(scene.lights)
+    _plan_inter_shadowing(plan, scene.effects, mesh, tilts, directions, any_on)
+    _plan_self_shadowing(plan, scene.effects, convex, tilts, directions, any_on)
+    return plan
+
+
+def _plan_switches(plan: EffectPlan, scene, any_on: bool) -> None:
+    """The effects a scene switches directly (mechanics, relaxation, ...) and the light's."""
+    e = scene.effects
     plan.set(
         "mechanics", e.mechanics, "default" if e.mechanics else "effects.mechanics = false: optics and chemistry only"
     )
@@ -185,69 +195,69 @@ def plan_effects(scene, mesh, convex: list[bool], post_dims: list[tuple[float, f
             bool(e.thermal_actuation),
             f"effects.thermal_actuation = {str(e.thermal_actuation).lower()}",
         )
-    plan.set("light_schedule", any(l.on is not None for l in lights), "steps cut at light switches")
+    plan.set("light_schedule", any(light.on is not None for light in scene.lights), "steps cut at light switches")
     plan.set(
         "skip_steady",
         e.skip_steady,
         "dark, relaxed steps launch no kernels" if e.skip_steady else "effects.skip_steady = false",
     )
 
-    material = scene.material
-    tilts = np.array([tilt_bound(size, height, material.alpha_ratio, material.beta) for size, height in post_dims])
+
+def _source_directions(lights) -> list[np.ndarray]:
+    """Propagation directions of the lit sources (a lamp pair's two)."""
     from lcewarp.light import lamp_pair
 
     directions = []
-    for l in lights:
-        if l.intensity <= 0:
+    for light in lights:
+        if light.intensity <= 0:
             continue
-        pair = lamp_pair(l.direction, 1.0, l.half_angle) if l.lamp_pair else None
-        directions += [np.asarray(x.direction) for x in pair] if pair else [np.asarray(l.direction, float)]
-
-    # Inter-structure shadowing.
-    if e.shadowing == "auto":
-        if not any_on:
-            plan.set("inter_shadowing", False, "auto: no light")
-        elif mesh.structure_count < 2:
-            plan.set("inter_shadowing", False, "auto: a single structure")
+        if light.lamp_pair:
+            directions += [np.asarray(x.direction) for x in lamp_pair(light.direction, 1.0, light.half_angle)]
         else:
-            boxes = reachable_boxes(mesh, tilts)
-            meet = any(structures_can_shade_each_other(boxes, -d) for d in directions)
-            plan.set(
-                "inter_shadowing",
-                meet,
-                "auto: some structure lies on a ray towards a light from another"
-                if meet
-                else "auto: no ray towards a light from any structure's reachable region meets another structure",
-            )
-    else:
+            directions.append(np.asarray(light.direction, float))
+    return directions
+
+
+def _plan_inter_shadowing(plan: EffectPlan, e, mesh, tilts, directions, any_on: bool) -> None:
+    if e.shadowing != "auto":
         plan.set("inter_shadowing", bool(e.shadowing) and any_on, f"effects.shadowing = {str(e.shadowing).lower()}")
-
-    # Self-shadowing.
-    if e.self_shadowing == "auto":
-        if not any_on:
-            plan.set("self_shadowing", False, "auto: no light")
-        elif not all(convex):
-            plan.set("self_shadowing", True, "auto: a non-convex structure")
-        else:
-            elevation = max(_light_elevation(d) for d in directions)
-            overhang = bool(np.any(tilts > math.pi / 2 - elevation))
-            plan.set(
-                "self_shadowing",
-                overhang,
-                f"auto: posts can tilt up to {math.degrees(tilts.max()):.0f} deg and the light rises {math.degrees(elevation):.0f} deg: "
-                + (
-                    "an upper part can overhang the lower one"
-                    if overhang
-                    else "no part can overhang another along a ray"
-                ),
-            )
+    elif not any_on:
+        plan.set("inter_shadowing", False, "auto: no light")
+    elif mesh.structure_count < 2:
+        plan.set("inter_shadowing", False, "auto: a single structure")
     else:
+        boxes = reachable_boxes(mesh, tilts)
+        meet = any(structures_can_shade_each_other(boxes, -d) for d in directions)
+        plan.set(
+            "inter_shadowing",
+            meet,
+            "auto: some structure lies on a ray towards a light from another"
+            if meet
+            else "auto: no ray towards a light from any structure's reachable region meets another structure",
+        )
+
+
+def _plan_self_shadowing(plan: EffectPlan, e, convex, tilts, directions, any_on: bool) -> None:
+    if e.self_shadowing != "auto":
         plan.set(
             "self_shadowing",
             bool(e.self_shadowing) and any_on,
             f"effects.self_shadowing = {str(e.self_shadowing).lower()}",
         )
-    return plan
+    elif not any_on:
+        plan.set("self_shadowing", False, "auto: no light")
+    elif not all(convex):
+        plan.set("self_shadowing", True, "auto: a non-convex structure")
+    else:
+        elevation = max(_light_elevation(d) for d in directions)
+        overhang = bool(np.any(tilts > math.pi / 2 - elevation))
+        reach = f"auto: posts can tilt up to {math.degrees(tilts.max()):.0f} deg and the light rises"
+        plan.set(
+            "self_shadowing",
+            overhang,
+            f"{reach} {math.degrees(elevation):.0f} deg: "
+            + ("an upper part can overhang the lower one" if overhang else "no part can overhang another along a ray"),
+        )
 
 
 # Thermal order: Haller's law S(T) = (1 - T/T_NI)^b (kelvin) below T_NI, 0 above [lcewarp assumption].
