@@ -8,6 +8,7 @@ fraction of a second on a 2-core CPU; the worker processes load Warp's cached CP
 
 import argparse
 import csv
+import dataclasses
 import os
 import shutil
 import sys
@@ -20,6 +21,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from distributed import WorkerPlugin  # noqa: E402
+from hdf5_readers import objects_hdf5_1_14_cannot_open, record_writes  # noqa: E402
 
 import lcewarp  # noqa: E402
 from lcewarp import sweep as sweeping  # noqa: E402
@@ -173,8 +175,8 @@ def test_restarting_a_finished_sweep_does_no_work(finished, client, monkeypatch,
     def no_cluster(*args, **kwargs):
         raise AssertionError("a finished sweep must not start or connect to a cluster")
 
-    monkeypatch.setattr(sweeping, "local_cluster", no_cluster)
-    monkeypatch.setattr(sweeping, "connect", no_cluster)
+    monkeypatch.setattr(sweeping.cluster, "local_cluster", no_cluster)
+    monkeypatch.setattr(sweeping.cluster, "connect", no_cluster)
     again = run_sweep(path, workers=2, device="cpu", progress=False)
     assert set(again.statuses.values()) == {"reused"} and again.submitted == 0
 
@@ -206,6 +208,22 @@ def test_restarting_a_finished_sweep_does_no_work(finished, client, monkeypatch,
     assert resumed[cut.name] and not resumed[gone.name]
     for run in (gone, cut):
         assert np.array_equal(read_result(out / run.name / f"{run.name}.h5")["tip"], read_result(run.h5)["tip"])
+
+
+def test_sweep_files_hold_no_hdf5_object_newer_than_1_14(finished, monkeypatch, tmp_path):
+    """ParaView and HDF5-1.14 tools open a sweep's files: the summary is written with object
+    versions bounded to 1.14, and VTK's own HDF5 (1.14) opens every group, dataset and attribute
+    of the summary and of every run's result."""
+    import h5py
+
+    _, result = finished
+    reports = {r.name: sweeping.read_trajectory(r.h5) for r in result.sweep.runs}
+    writes = record_writes(monkeypatch)
+    files = sweeping.write_summary(dataclasses.replace(result.sweep, out_dir=tmp_path), result.rows, reports)
+    assert [name for name, _ in writes] == [str(files["h5"])]
+    assert all(high <= h5py.h5f.LIBVER_V114 for _, (low, high) in writes), writes
+    for path in (files["h5"], result.files["h5"], *(r.h5 for r in result.sweep.runs)):
+        assert objects_hdf5_1_14_cannot_open(path) == [], path
 
 
 class KillOnSecondStep(WorkerPlugin):
@@ -322,7 +340,7 @@ def test_failed_runs_are_retried_bounded_and_reported(client, tmp_path):
 
 def test_gpu_workers_are_pinned_one_gpu_each(monkeypatch):
     # No GPU here: pretend two are visible and check the plan and each worker's environment.
-    monkeypatch.setattr(sweeping, "cuda_device_ids", lambda: ["0", "1"])
+    monkeypatch.setattr(sweeping.cluster, "cuda_device_ids", lambda: ["0", "1"])
     assert sweeping.plan_workers("auto", None, 5) == ("cuda", ["0", "1"])
     assert sweeping.plan_workers("cuda", None, 1) == ("cuda", ["0"])  # never more workers than runs
     assert sweeping.plan_workers("cpu", 2, 5) == ("cpu", [None, None])
@@ -391,7 +409,7 @@ def test_bad_sweeps_fail_before_any_work_naming_the_key(body, expected, tmp_path
     def no_cluster(*args, **kwargs):
         raise AssertionError("an invalid sweep must not start a cluster")
 
-    monkeypatch.setattr(sweeping, "local_cluster", no_cluster)
+    monkeypatch.setattr(sweeping.cluster, "local_cluster", no_cluster)
     (tmp_path / "tiny.toml").write_text(TINY_SCENE)
     path = tmp_path / "tiny-sweep.toml"
     path.write_text(body if body.startswith("sceen") else 'scene = "tiny.toml"\n' + body)

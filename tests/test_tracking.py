@@ -25,6 +25,7 @@ pytest.importorskip("skimage")
 iio = pytest.importorskip("imageio.v3")
 h5py = pytest.importorskip("h5py")
 
+from hdf5_readers import objects_hdf5_1_14_cannot_open, record_writes  # noqa: E402
 from skimage.filters import gaussian  # noqa: E402
 
 from lcewarp import tracking, tracking_cli  # noqa: E402
@@ -638,3 +639,29 @@ def test_compare_needs_no_imaging_extra(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert float(done.stdout) == 0.0
+
+
+def test_tracking_result_holds_no_hdf5_object_newer_than_1_14(tmp_path, monkeypatch):
+    """ParaView and HDF5-1.14 tools open the tracking file: it is written with object versions
+    bounded to 1.14, and VTK's own HDF5 (1.14) opens every group, dataset and attribute in it."""
+    frames, _ = _two_post_video(n_frames=3)
+    result = tracking.track_posts(frames, tracking.TrackParameters(um_per_px=0.5, fps=2.0))
+    path = tmp_path / "posts_track.h5"
+    writes = record_writes(monkeypatch)
+    tracking.write_track_h5(path, result, command_line="lcewarp track posts.tif", source="posts.tif")
+    assert [name for name, _ in writes] == [str(path)]
+    assert all(high <= h5py.h5f.LIBVER_V114 for _, (low, high) in writes), writes
+    assert objects_hdf5_1_14_cannot_open(path) == []
+
+
+def test_the_hdf5_1_14_reader_refuses_what_only_newer_libraries_read(tmp_path):
+    """The check above can fail: in their newest versions (libver "latest" under HDF5 2.0), a
+    boolean attribute (as a tracking file holds) and the filters of a compressed dataset (as a
+    simulation result holds) do not open in HDF5 1.14."""
+    if h5py.version.hdf5_version_tuple < (2, 0):
+        pytest.skip(f"h5py's HDF5 {h5py.version.hdf5_version} writes nothing that 1.14 cannot read")
+    path = tmp_path / "latest.h5"
+    with h5py.File(path, "w", libver="latest") as h5:
+        h5.attrs["tip_z_measured"] = False
+        h5.create_dataset("tip", shape=(0, 3), maxshape=(None, 3), dtype=np.float64, chunks=(1, 3), compression="gzip")
+    assert objects_hdf5_1_14_cannot_open(path) == ["/@tip_z_measured", "/tip"]
