@@ -125,8 +125,8 @@ MEANINGS = {
     "structures and for posts that can tilt so far that they overhang along a ray",
     "effects.thermal_actuation": "bulk thermal order loss while simulation.temperature_schedule changes the "
     "temperature; auto: on when it does",
-    "effects.skip_steady": "dark steps of structures relaxed below 1e-6 cis launch no kernels (the skipped "
-    "relaxation is applied exactly when a light comes back on)",
+    "effects.skip_steady": "while every light is off and the cis fraction is below 1e-6 everywhere, steps launch "
+    "no kernels (the skipped relaxation is applied exactly when a light comes back on)",
     "material.tau_reference": 'tau at 60 degC, for tau = "arrhenius"',
     "*.theta": "polar angle of the director from +z",
     "*.phi": "azimuth of the director from +x (90: tilted into the yz plane)",
