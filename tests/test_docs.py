@@ -105,4 +105,4 @@ def test_documents_describe_the_product_and_stand_alone(path):
     text = path.read_text()
     history = re.search(r"session[s]? ?[0-9]|until session|since session", text, flags=re.IGNORECASE)
     assert history is None, f"{path.name}: {history.group(0)!r}: documents describe the product, not its history"
-    assert "../shared" not in text, f"{path.name} points outside the repository"
+    assert re.search(r"\.\./shared", text) is None, f"{path.name} points outside the repository"
