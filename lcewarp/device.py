@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -12,16 +14,80 @@ import warp as wp
 from lcewarp.kernels.linalg import ROW_LANES
 
 _initialized = False
+_no_cuda_driver = False  # Warp found no CUDA driver at start-up (reported by cuda_driver_note)
+_NO_DRIVER_TEXT = "Could not find or load the NVIDIA CUDA driver"
 
 
 def init_warp() -> None:
-    """Initialize Warp once, quietly. The kernel cache stays in Warp's default place under the
-    home directory, so CI clones reuse kernels compiled in earlier runs."""
-    global _initialized
-    if not _initialized:
+    """Initialize Warp once, quietly: no start-up banner, no "Module ... load" lines (Warp >= 1.20:
+    ``config.log_level``; older Warp: ``config.quiet``), and the native library's missing-driver
+    warning kept from stderr (:func:`device_summary` reports it instead). The kernel cache stays in
+    Warp's default place under the home directory, so CI clones reuse kernels compiled earlier."""
+    global _initialized, _no_cuda_driver
+    if _initialized:
+        return
+    if hasattr(wp.config, "log_level"):
+        wp.config.log_level = wp.LOG_WARNING
+    if hasattr(wp.config, "quiet"):
         wp.config.quiet = True
-        wp.init()
-        _initialized = True
+    captured = _native_stderr(wp.init)
+    _no_cuda_driver = _NO_DRIVER_TEXT in captured
+    rest = "".join(line for line in captured.splitlines(keepends=True) if _NO_DRIVER_TEXT not in line)
+    if rest:
+        sys.stderr.write(rest)
+    _initialized = True
+
+
+def _native_stderr(fn) -> str:
+    """Run fn() with the process's stderr (file descriptor 2, where Warp's native library
+    prints) sent to a temporary file; returns what was printed there."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            fn()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        return sink.read().decode(errors="replace")
+
+
+def cuda_driver_note() -> str:
+    """Why there is no CUDA device, for summaries: "no CUDA driver", "no CUDA device" or ""."""
+    init_warp()
+    if wp.get_cuda_device_count() > 0:
+        return ""
+    driver = getattr(wp, "get_cuda_driver_version", None)
+    if _no_cuda_driver or (driver is not None and driver() is None):
+        return "no CUDA driver"
+    return "no CUDA device"
+
+
+def device_summary(device: str) -> str:
+    """The device of a run for a summary line: "cpu (no CUDA driver)", "cpu (16 cores)",
+    "cuda:0 (NVIDIA H100 80GB HBM3, 79.1 GiB)"."""
+    init_warp()
+    d = wp.get_device(device)
+    if d.is_cuda:
+        return f"{d.alias} ({d.name}, {d.total_memory / 2**30:.1f} GiB)"
+    note = cuda_driver_note()
+    return f"cpu ({note})" if note else f"cpu ({cpu_cores()} cores)"
+
+
+def device_memory(device: str) -> int:
+    """Memory of a device (bytes): a GPU's own memory, or the CPU's physical memory."""
+    init_warp()
+    d = wp.get_device(device)
+    if d.is_cuda:
+        return int(d.total_memory)
+    return host_memory()
+
+
+def host_memory() -> int:
+    """Physical memory of this machine (bytes)."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
 def resolve_device(name: str = "auto") -> str:
@@ -105,7 +171,7 @@ class HostGraph:
     and replayed. A Warp launch from Python packs its arguments each time (~20-35 us with a dozen
     arguments, plus launch_rows' chunking); a replayed one costs ~4 us. The PCG iteration of one
     post on the CPU is ~50 launches of 0.05-1 ms each: replaying it took the peers' post from
-    1.38-1.42 to 1.08-1.12 s on 2 cores (session 9).
+    1.38-1.42 to 1.08-1.12 s on 2 cores.
 
     Only launches made through :func:`launch` and :func:`launch_rows` are recorded: a function
     captured here must launch through them alone (a direct ``wp.launch`` would run once, at

@@ -206,7 +206,7 @@ def _write_outputs(plan, scene, out: Path, device) -> None:
     for knob in dict.fromkeys(r.knob for r in plan):
         runs = [r for r in plan if r.knob == knob and r.error is not None]
         orders = convergence_orders(runs, []) if knob in ("voxel", "dt", "rtol") else []
-        for i, r in enumerate([r for r in plan if r.knob == knob]):
+        for r in [r for r in plan if r.knob == knob]:
             e = r.error or {}
             k = runs.index(r) if r in runs else -1
             rows.append(
@@ -288,22 +288,3 @@ def _pareto_plot(plan, path: Path, title: str) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("study", help="accuracy against wall time across a ladder of settings")
-    p.add_argument("scene")
-    p.add_argument("--knobs", default="voxel,dt,rtol,coupling", help=f"comma list of {', '.join(KNOBS)}")
-    p.add_argument("--device", default=None)
-    p.add_argument("--out", default="results")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-
-    def _run(args) -> int:
-        knobs = [k.strip() for k in args.knobs.split(",") if k.strip()]
-        bad = [k for k in knobs if k not in KNOBS]
-        if bad:
-            raise SystemExit(f"lcewarp study: --knobs {','.join(bad)} not among {', '.join(KNOBS)}")
-        run_study(args.scene, knobs, args.device, args.out, args.set)
-        return 0
-
-    p.set_defaults(func=_run)

@@ -22,8 +22,9 @@ pytest.importorskip("distributed")
 from distributed import WorkerPlugin  # noqa: E402
 
 import lcewarp  # noqa: E402
+from lcewarp import cli  # noqa: E402
 from lcewarp import sweep as sweeping  # noqa: E402
-from lcewarp import sweep_cli  # noqa: E402
+from lcewarp.cli import sweep as sweep_cli  # noqa: E402
 from lcewarp.record.hdf5 import read_result  # noqa: E402
 from lcewarp.sweep import SweepError, load_sweep, run_sweep  # noqa: E402
 
@@ -381,7 +382,7 @@ BAD = [
         ],
     ),
     ('[sweep.parameters]\n"lights.3.intensity" = [10.0]\n', ["lights.3.intensity = 10.0", "index 3 is out of range"]),
-    ('[sweep.parameters]\n"lights.0.intensty" = [10.0]\n', ["lights[0].intensty", "Extra inputs"]),
+    ('[sweep.parameters]\n"lights.0.intensty" = [10.0]\n', ["lights[0].intensty", "unknown key; did you mean"]),
     ('[sweep.parameters]\n"simulation.dt" = [1.0, 20.0]\n', ["simulation.dt = 20.0", "must not exceed duration"]),
 ]
 
@@ -440,7 +441,7 @@ def test_cli_dry_run_lists_the_runs_and_a_finished_sweep_reports_reuse(finished,
         parser.parse_args(["sweep", str(path.with_name("absent.toml"))])
     bad = path.with_name("bad.toml")
     bad.write_text('scene = "tiny.toml"\n[sweep.parameters]\n"lights.0.intensity" = [-5.0]\n')
-    assert sweep_cli.main([str(bad)]) == 2  # a SweepError is printed, exit status 2, as `lcewarp run` does
+    assert cli.main(["sweep", str(bad)]) == 2  # a SweepError is printed, exit status 2, as `lcewarp run` does
     assert "lights[0].intensity = -5.0" in capsys.readouterr().err
 
 

@@ -27,7 +27,8 @@ h5py = pytest.importorskip("h5py")
 
 from skimage.filters import gaussian  # noqa: E402
 
-from lcewarp import tracking, tracking_cli  # noqa: E402
+from lcewarp import tracking  # noqa: E402
+from lcewarp.cli import track as tracking_cli  # noqa: E402
 
 POSITION_TOLERANCE_PX = 0.3
 ROTATION_TOLERANCE_DEG = 0.5

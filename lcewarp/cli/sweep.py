@@ -4,46 +4,31 @@
     lcewarp sweep scenes/sweeps/intensity-series.toml --scheduler tcp://head:8786   # an existing cluster
     lcewarp sweep scenes/sweeps/intensity-series.toml --dry-run            # list the runs, run nothing
 
-:func:`register` adds the sub-command to the ``lcewarp`` parser; ``python -m lcewarp.sweep_cli``
-runs it alone.
+:func:`register` adds the sub-command to the ``lcewarp`` parser.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-
-def _existing_file(value: str) -> str:
-    if not Path(value).is_file():
-        raise argparse.ArgumentTypeError(f"{value!r} does not exist")
-    return value
-
-
-def _count(minimum: int):
-    def parse(value: str) -> int:
-        try:
-            v = int(value)
-        except ValueError:
-            v = None
-        if v is None or v < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value!r}")
-        return v
-
-    return parse
+from lcewarp.cli.args import CONVENTIONS, InputError, add_out, add_quiet, existing_file, integer, subcommand
 
 
 def register(subparsers) -> argparse.ArgumentParser:
     """Add ``sweep`` to an ``add_subparsers()`` object; returns its parser."""
-    p = subparsers.add_parser(
+    p = subcommand(
+        subparsers,
         "sweep",
         help="run a parameter sweep (one scene, many runs) on dask.distributed",
         description="Expand a sweep file into runs and run them on dask.distributed: a LocalCluster on this machine "
         "(one worker per GPU, or CPU workers) or an existing cluster (--scheduler). Finished runs are reused "
         "when the sweep is run again; interrupted ones resume from their last frame.",
+        epilog=CONVENTIONS,
     )
-    p.add_argument("sweep", type=_existing_file, help="sweep TOML file (scene, [sweep] mode/parameters, [output] dir)")
+    p.add_argument(
+        "sweep", type=existing_file("sweep file"), help="sweep TOML file (scene, [sweep] mode/parameters, [output] dir)"
+    )
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -52,7 +37,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--workers",
-        type=_count(1),
+        type=integer("--workers", 1),
         default=None,
         metavar="N",
         help="workers of the local cluster (default: one per GPU, or one per CPU core; never more than runs to do)",
@@ -63,18 +48,16 @@ def register(subparsers) -> argparse.ArgumentParser:
         default="auto",
         help="auto: GPUs when there are any, else the CPU (default: auto)",
     )
-    p.add_argument(
-        "--out", default=None, metavar="DIR", help="output folder of the sweep (default: the sweep file's [output] dir)"
-    )
+    add_out(p, "the sweep file's [output] dir")
     p.add_argument(
         "--retries",
-        type=_count(0),
+        type=integer("--retries", 0),
         default=2,
         metavar="K",
         help="submit a failed run again at most K times (default: 2)",
     )
     p.add_argument("--dry-run", action="store_true", help="validate and list the runs and what is on disk; run nothing")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=run_command)
     return p
 
@@ -109,9 +92,15 @@ def _dry_run(sweep) -> int:
 def run_command(args) -> int:
     """The ``sweep`` sub-command: 0 when every run finished, 1 when some failed, 130 on Ctrl-C.
     A bad sweep raises :class:`lcewarp.sweep.SweepError` (a SceneError: the CLI prints it, exit 2)."""
+    from lcewarp.scene import is_sweep, read_toml
     from lcewarp.sweep import SweepInterrupted, load_sweep, run_sweep
 
-    sweep = load_sweep(args.sweep, args.out)
+    if not is_sweep(read_toml(args.sweep, "sweep")):
+        raise InputError(f"{args.sweep} is not a sweep file (it has no [sweep] table); run a scene with lcewarp run")
+    try:
+        sweep = load_sweep(args.sweep, args.out)
+    except UnicodeDecodeError:
+        raise InputError(f"{args.sweep}: the scene file it names is not UTF-8 text") from None
     if args.dry_run:
         return _dry_run(sweep)
     try:
@@ -147,14 +136,3 @@ def _report(result) -> None:
     for kind, path in result.files.items():
         if path is not None:
             print(f"  {kind}: {path}")
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m lcewarp.sweep_cli SWEEP.toml ...`` (the same as ``lcewarp sweep``)."""
-    from lcewarp import cli
-
-    return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

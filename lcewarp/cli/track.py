@@ -1,7 +1,9 @@
 """``lcewarp track`` and ``lcewarp compare``: command-line front end of :mod:`lcewarp.tracking`.
 
 The main CLI only calls :func:`register` with its subparsers object; each subcommand sets
-``func`` to a function that takes the parsed arguments and returns an exit code.
+``func`` to a function that takes the parsed arguments and returns an exit code. As in every
+command, ``-o/--output FILE`` names one output file and ``--out DIR`` the folder the files with
+default names go to.
 
 Errors in the input are reported as argparse errors (exit status 2, naming the option and
 its allowed range) when they can be seen from the arguments alone, and as ``SystemExit``
@@ -18,71 +20,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from . import tracking
-
-
-def _positive_float(option: str, unit: str):
-    """argparse type: a finite number > 0, with an error naming the option and its range."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} must be a number > 0 ({unit}), got '{text}'") from None
-        if not (value > 0 and math.isfinite(value)):
-            raise argparse.ArgumentTypeError(f"{option} must be > 0 ({unit}), got {text}")
-        return value
-
-    return parse
-
-
-def _non_negative_float(option: str, unit: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} must be a number >= 0 ({unit}), got '{text}'") from None
-        if not (value >= 0 and math.isfinite(value)):
-            raise argparse.ArgumentTypeError(f"{option} must be >= 0 ({unit}), got {text}")
-        return value
-
-    return parse
-
-
-def _positive_int(option: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} must be an integer >= 1, got '{text}'") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{option} must be an integer >= 1, got {value}")
-        return value
-
-    return parse
-
-
-def _fraction(option: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} must be a number in (0, 1], got '{text}'") from None
-        if not 0 < value <= 1:
-            raise argparse.ArgumentTypeError(f"{option} must be in (0, 1], got {text}")
-        return value
-
-    return parse
-
-
-def _existing_path(kind: str):
-    def parse(text: str) -> Path:
-        path = Path(text)
-        if not path.exists():
-            raise argparse.ArgumentTypeError(f"{kind} '{text}' does not exist")
-        return path
-
-    return parse
+from lcewarp import tracking
+from lcewarp.cli.args import CONVENTIONS, existing_path, integer, number, output_dir, subcommand
 
 
 def _time_scale(text: str) -> float | str:
@@ -127,17 +66,25 @@ class _BracketAction(argparse.Action):
         setattr(namespace, self.dest, (low, high))
 
 
-def _default_output(source: Path, suffix: str) -> Path:
-    """``video.mp4`` -> ``video_track.h5`` beside it; a folder ``frames/`` -> ``frames_track.h5``."""
+def _default_output(source: Path, suffix: str, folder: Path | None = None) -> Path:
+    """``video.mp4`` -> ``video_track.h5`` beside it (or in ``folder``); a folder ``frames/`` ->
+    ``frames_track.h5``."""
     source = source.resolve()
     stem = source.name if source.is_dir() else source.stem
-    return source.parent / f"{stem}{suffix}"
+    return (source.parent if folder is None else Path(folder)) / f"{stem}{suffix}"
 
 
 def register(subparsers) -> None:
     """Add the ``track`` and ``compare`` subcommands to an argparse subparsers object."""
-    track = subparsers.add_parser(
+    _register_track(subparsers)
+    _register_compare(subparsers)
+
+
+def _register_track(subparsers) -> None:
+    track = subcommand(
+        subparsers,
         "track",
+        epilog=CONVENTIONS,
         help="track posts in a top-view microscope video or image sequence",
         description=(
             "Segment the posts of every frame (illumination correction, threshold, connected "
@@ -150,7 +97,7 @@ def register(subparsers) -> None:
     track.add_argument(
         "source",
         metavar="VIDEO_OR_FOLDER",
-        type=_existing_path("input"),
+        type=existing_path("input"),
         help="video (mp4, avi, ...), multi-page TIFF, single image, or folder of PNG/TIFF frames (sorted by name)",
     )
     track.add_argument(
@@ -160,11 +107,9 @@ def register(subparsers) -> None:
         help="shape of a post's top face (default: %(default)s)",
     )
     track.add_argument(
-        "--um-per-px", type=_positive_float("--um-per-px", "um per pixel"), required=True, help="image scale, um/px"
+        "--um-per-px", type=number("--um-per-px", "um per pixel"), required=True, help="image scale, um/px"
     )
-    track.add_argument(
-        "--fps", type=_positive_float("--fps", "frames per second"), required=True, help="frame rate, 1/s"
-    )
+    track.add_argument("--fps", type=number("--fps", "frames per second"), required=True, help="frame rate, 1/s")
     track.add_argument(
         "--roi",
         nargs=4,
@@ -172,8 +117,15 @@ def register(subparsers) -> None:
         metavar=("X", "Y", "W", "H"),
         action=_RoiAction,
         default=None,
-        help="analyse only this rectangle, px: left column X, top row Y, width W, height H (results stay in full-frame coordinates)",
+        help="analyse only this rectangle, px: left column X, top row Y, width W, height H "
+        "(results stay in full-frame coordinates)",
     )
+    _segmentation_options(track)
+    _track_outputs(track)
+
+
+def _segmentation_options(track) -> None:
+    """How posts are told from the background in each frame."""
     track.add_argument(
         "--channel",
         choices=["luma", "red", "green", "blue", "max"],
@@ -196,50 +148,68 @@ def register(subparsers) -> None:
     )
     track.add_argument(
         "--smooth-px",
-        type=_non_negative_float("--smooth-px", "px"),
+        type=number("--smooth-px", "px", strict=False),
         default=1.0,
         help="Gaussian smoothing before the boundary is traced, px (default: %(default)s)",
     )
     track.add_argument(
         "--min-area-px",
-        type=_non_negative_float("--min-area-px", "px^2"),
+        type=number("--min-area-px", "px^2", strict=False),
         default=30.0,
         help="smallest component that can be a post, px^2 (default: %(default)s)",
     )
     track.add_argument(
         "--max-area-px",
-        type=_positive_float("--max-area-px", "px^2"),
+        type=number("--max-area-px", "px^2"),
         default=math.inf,
         help="largest component that can be a post, px^2 (default: no limit)",
     )
     track.add_argument(
         "--gate-px",
-        type=_positive_float("--gate-px", "px"),
+        type=number("--gate-px", "px"),
         default=None,
         help="largest jump of a post between frames, px (default: half its edge/diameter)",
     )
     track.add_argument(
         "--min-snr",
-        type=_positive_float("--min-snr", "noise standard deviations"),
+        type=number("--min-snr", "noise standard deviations"),
         default=5.0,
         help="threshold at least this many noise standard deviations above the background (default: %(default)s)",
     )
     track.add_argument(
         "--max-frames",
-        type=_positive_int("--max-frames"),
+        type=integer("--max-frames"),
         default=None,
         help="read at most this many frames (default: all)",
     )
-    track.add_argument(
-        "-o", "--output", type=Path, default=None, help="output HDF5 (default: <input>_track.h5 beside the input)"
+
+
+def _track_outputs(track) -> None:
+    written = track.add_mutually_exclusive_group()
+    written.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="output HDF5 file (default: <input>_track.h5 beside the input, or in --out)",
     )
-    track.add_argument("--plot", type=Path, default=None, help="trajectory plot PNG (default: the output with .png)")
+    written.add_argument(
+        "--out", type=output_dir(), default=None, metavar="DIR", help="folder for <input>_track.h5 and its plot"
+    )
+    track.add_argument(
+        "--plot", type=Path, default=None, metavar="FILE", help="trajectory plot PNG (default: the output with .png)"
+    )
     track.add_argument("--no-plot", action="store_true", help="do not write the trajectory plot")
     track.add_argument("-q", "--quiet", action="store_true", help="print no summary")
     track.set_defaults(func=run_track)
 
-    compare = subparsers.add_parser(
+
+def _register_compare(subparsers) -> None:
+    compare = subcommand(
+        subparsers,
         "compare",
+        epilog=CONVENTIONS,
         help="overlay a simulation and a tracked experiment and report the RMS tip distance",
         description=(
             "Compare the tip trajectories (x, y) of a simulation HDF5 and a tracking HDF5. "
@@ -247,9 +217,9 @@ def register(subparsers) -> None:
             "by least squares; reports the RMS distance in um and writes an overlay plot."
         ),
     )
-    compare.add_argument("sim", metavar="SIM.h5", type=_existing_path("simulation file"), help="simulation result")
+    compare.add_argument("sim", metavar="SIM.h5", type=existing_path("simulation file"), help="simulation result")
     compare.add_argument(
-        "track", metavar="TRACK.h5", type=_existing_path("tracking file"), help="tracking result of lcewarp track"
+        "track", metavar="TRACK.h5", type=existing_path("tracking file"), help="tracking result of lcewarp track"
     )
     compare.add_argument(
         "--time-scale",
@@ -261,7 +231,7 @@ def register(subparsers) -> None:
     compare.add_argument(
         "--time-scale-range",
         nargs=2,
-        type=_positive_float("--time-scale-range", "dimensionless"),
+        type=number("--time-scale-range", "dimensionless"),
         metavar=("LOW", "HIGH"),
         action=_BracketAction,
         default=None,
@@ -277,18 +247,22 @@ def register(subparsers) -> None:
     )
     compare.add_argument(
         "--min-overlap",
-        type=_fraction("--min-overlap"),
+        type=number("--min-overlap", "fraction", maximum=1.0),
         default=0.5,
-        help="fraction of experiment samples that must fall in the simulated span when fitting k (default: %(default)s)",
+        help="fraction of experiment samples that must fall in the simulated span when fitting k "
+        "(default: %(default)s)",
     )
-    compare.add_argument(
+    shown = compare.add_mutually_exclusive_group()
+    shown.add_argument(
         "--plot",
         type=Path,
         default=None,
-        help="overlay plot PNG (default: <track>_vs_<sim>.png beside the tracking file)",
+        metavar="FILE",
+        help="overlay plot PNG (default: <track>_vs_<sim>.png beside the tracking file, or in --out)",
     )
+    shown.add_argument("--out", type=output_dir(), default=None, metavar="DIR", help="folder for the overlay plot")
     compare.add_argument("--no-plot", action="store_true", help="do not write the overlay plot")
-    compare.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON here")
+    compare.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the numbers as JSON here")
     compare.set_defaults(func=run_compare)
 
 
@@ -371,7 +345,7 @@ def run_track(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
-    output = Path(args.output if args.output is not None else _default_output(args.source, "_track.h5"))
+    output = Path(args.output if args.output is not None else _default_output(args.source, "_track.h5", args.out))
     output.parent.mkdir(parents=True, exist_ok=True)
     tracking.write_track_h5(output, result, command_line=_track_command_line(args, parameters), source=str(args.source))
     plot_path = None
@@ -391,7 +365,8 @@ def run_compare(args: argparse.Namespace) -> int:
         plot_path = args.plot
         if plot_path is None:
             track_path = Path(args.track).resolve()
-            plot_path = track_path.parent / f"{track_path.stem}_vs_{Path(args.sim).stem}.png"
+            folder = track_path.parent if args.out is None else Path(args.out)
+            plot_path = folder / f"{track_path.stem}_vs_{Path(args.sim).stem}.png"
     try:
         result = tracking.compare_files(
             args.sim,

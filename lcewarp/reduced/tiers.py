@@ -269,7 +269,7 @@ def fit_discrete(
     r = residuals(x)
     initial_rms = rms(r)
     damping, iterations, step = 1e-2, 0, 0.02
-    for iterations in range(1, max_iterations + 1):
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (the count is reported after the loop)
         # Forward differences in log-parameters (2 %: above the float32 model's noise, below its scales).
         J = np.stack([(residuals(x + step * np.eye(len(x))[i]) - r) / step for i in range(len(x))], 1)
         g, H = J.T @ r, J.T @ J
@@ -299,78 +299,3 @@ def fit_discrete(
         evaluations,
         time.perf_counter() - started,
     )
-
-
-def _tiers_command(args) -> int:
-    out_dir = Path(args.out or "results")
-    references = []
-    for path in args.scenes:
-        tiers = run_tiers(
-            path, models=args.models, overrides=args.set, out_dir=out_dir, device=args.device, reuse=not args.no_reuse
-        )
-        s = tiers.summary()
-        print(f"{tiers.name}:")
-        for model, row in s["models"].items():
-            extra = (
-                f", rms to fem {row['rms_to_fem_um']:.3g} um (max {row['max_to_fem_um']:.3g})"
-                if "rms_to_fem_um" in row
-                else ""
-            )
-            print(f"  {model:9s} {row['wall_time_s']:9.3f} s wall on {row['device']}{extra}")
-        for model, why in tiers.skipped.items():
-            print(f"  {model:9s} skipped: {why}")
-        for kind, p in tiers.files.items():
-            print(f"  {kind}: {p}")
-        if "fem" in tiers.results:
-            from lcewarp.scene import load_scene
-
-            references.append((load_scene(path, args.set), tiers.results["fem"]))
-    if args.fit is not None:
-        if not references:
-            print("lcewarp tiers --fit: no FE run to fit to (add fem to --models)")
-            return 2
-        fit = fit_discrete(references, args.fit or FIT_PARAMETERS)
-        path = out_dir / "tiers-fit.json"
-        path.write_text(json.dumps(fit.as_dict(), indent=2))
-        print(
-            f"discrete fit to {len(references)} FE run(s): rms {fit.initial_rms_um:.3g} -> {fit.rms_um:.3g} um "
-            f"({fit.iterations} iterations, {fit.evaluations} evaluations, {fit.wall_time_s:.1f} s)"
-        )
-        for name, value in fit.parameters.items():
-            print(f"  {name} = {value:.4g}  (start {fit.initial[name]:.4g})")
-        print(f"  fit: {path}")
-    return 0
-
-
-def register(subparsers) -> None:
-    """Add ``lcewarp tiers`` to an argparse subparsers object."""
-    from pathlib import Path as _Path
-
-    def existing(value: str) -> str:
-        import argparse
-
-        if not _Path(value).is_file():
-            raise argparse.ArgumentTypeError(f"{value!r} does not exist")
-        return value
-
-    t = subparsers.add_parser(
-        "tiers", help="run a scene with the analytic, discrete and FE models side by side (and fit Model 3)"
-    )
-    t.add_argument("scenes", nargs="+", type=existing, help="scene TOML file(s)")
-    t.add_argument(
-        "--models", nargs="+", default=list(MODELS), choices=MODELS, help="models to run (default: all three)"
-    )
-    t.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene value for every model"
-    )
-    t.add_argument("--out", default=None, help="output folder (default: results)")
-    t.add_argument("--device", default=None, help="auto | cpu | cuda | cuda:N (default: the scene's)")
-    t.add_argument(
-        "--fit",
-        nargs="*",
-        default=None,
-        metavar="PARAM",
-        help=f"fit discrete parameters to the FE runs of the scenes (default: {' '.join(FIT_PARAMETERS)})",
-    )
-    t.add_argument("--no-reuse", action="store_true", help="rerun FE even where a stored run of the same scene exists")
-    t.set_defaults(func=_tiers_command)
