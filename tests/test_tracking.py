@@ -28,7 +28,8 @@ h5py = pytest.importorskip("h5py")
 from hdf5_readers import objects_hdf5_1_14_cannot_open, record_writes  # noqa: E402
 from skimage.filters import gaussian  # noqa: E402
 
-from lcewarp import tracking, tracking_cli  # noqa: E402
+from lcewarp import tracking  # noqa: E402
+from lcewarp.cli import track as tracking_cli  # noqa: E402
 
 POSITION_TOLERANCE_PX = 0.3
 ROTATION_TOLERANCE_DEG = 0.5
