@@ -24,7 +24,8 @@ class Engine(Protocol):
     """What the time loop needs of a model.
 
     scene: the validated scene; effects: what ran and why ({name: {"ran", "why"}}); device: the
-    device in words; structure_names (P,); rest_centers (P, 2) um; lights: the expanded
+    Warp device it runs on ("cpu", "cuda:0"; "cpu (numpy)" for numpy code); device_label: the
+    device in words, for the result file; structure_names (P,); rest_centers (P, 2) um; lights: the expanded
     :class:`lcewarp.light.DirectionalLight` list; resumable: whether :meth:`restore` can continue
     a run from a checkpoint (otherwise a resumed run starts again from t = 0).
     """
@@ -32,6 +33,7 @@ class Engine(Protocol):
     scene: Scene
     effects: dict
     device: str
+    device_label: str
     structure_names: list
     rest_centers: np.ndarray
     lights: list
@@ -72,7 +74,8 @@ class FiniteElementEngine:
 
         self.scene, self.mesh, self.model, self.simulation = scene, mesh, model, simulation
         self.lights, self.structure_names, self.rest_centers, self.effects = lights, names, rest_centers, effects
-        self.device = f"{device_description(model.device)} ({model.device})"
+        self.device = model.device
+        self.device_label = f"{device_description(model.device)} ({model.device})"
         surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
         self.surface_nodes = surface_nodes  # boundary nodes (indices into the mesh's nodes)
         self.surface_quads = surface_quads.reshape(-1, 4)  # boundary quads as indices into surface_nodes

@@ -92,7 +92,7 @@ def result_header(engine, fields: list):
         "scene": scene_to_toml(scene),
         "lcewarp_version": __version__,
         "warp_version": wp.__version__,
-        "device": engine.device,
+        "device": engine.device_label,
         "dt": scene.simulation.dt,
         "duration": scene.simulation.duration,
         "frame_every": scene.output.frame_every,
@@ -227,12 +227,10 @@ def time_loop(engine, h5_path: Path | None, checkpoint=None, progress: bool = Fa
 
 
 def _synchronize(engine) -> None:
-    model = getattr(engine, "model", None)
-    device = getattr(model, "device", None)
-    if isinstance(device, str):
+    if engine.device != "cpu (numpy)":
         import warp as wp
 
-        wp.synchronize_device(device)
+        wp.synchronize_device(engine.device)
 
 
 class Recorder:

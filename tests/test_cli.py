@@ -7,7 +7,6 @@ import subprocess
 import sys
 from importlib import metadata
 from pathlib import Path
-from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -168,9 +167,9 @@ def test_an_output_dir_that_is_a_file_is_refused_before_the_build(tmp_path, caps
     (tmp_path / "taken").write_text("")
     scene = write(tmp_path, "s.toml", '[output]\ndir = "taken"\n' + POST)
     monkeypatch.chdir(tmp_path)
-    import lcewarp.runner
+    import lcewarp.engine
 
-    monkeypatch.setattr(lcewarp.runner, "build", lambda *a, **k: pytest.fail("built"))
+    monkeypatch.setattr(lcewarp.engine, "build", lambda *a, **k: pytest.fail("built"))
     for command in ("check", "run"):
         status, _, err = run_cli([command, scene], capsys)
         assert status == 2 and "output.dir = 'taken' is a file, not a folder" in err
@@ -267,6 +266,7 @@ def fake_result(tmp_path, **extra):
         tip=np.array([[[0.0, 0.0, 0.0]], [[3.0, 4.0, 0.0]], [[1.0, 0.0, 0.0]]]),
         twist=np.array([[0.0], [-2.0], [1.0]]),
         structure_names=["post0"],
+        rest_centers=np.zeros((1, 2)),
         files={"h5": tmp_path / "fake.h5"},
         wall_time=0.5,
         device="cpu",
@@ -274,7 +274,9 @@ def fake_result(tmp_path, **extra):
         log=None,
     )
     values.update(extra)
-    return SimpleNamespace(**values)
+    from lcewarp.runner import Result
+
+    return Result(**values)
 
 
 def test_the_summary_gives_the_headline_results(tmp_path, capsys, monkeypatch):

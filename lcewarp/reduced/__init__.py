@@ -113,6 +113,7 @@ class ReducedEngine:
     def __init__(self, scene, model, posts: PostArray, lights: list, device: str):
         self.scene, self.reduced_model, self.posts, self.lights, self.device = scene, model, posts, lights, device
         self.structure_names, self.rest_centers = posts.names, posts.centers
+        self.device_label = device
         self.time = 0.0
 
     @property
