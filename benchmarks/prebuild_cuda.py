@@ -1,8 +1,8 @@
 """Compile every Warp module of lcewarp, its benchmarks and its tests for a CUDA architecture here,
-without a GPU (Warp's NVRTC), into a kernel-cache tarball that the device tool's install.sh
-restores on a fresh GPU machine:
+without a GPU (Warp's NVRTC), into a kernel-cache tarball that benchmarks/device.sh restores into
+Warp's kernel cache on a fresh GPU machine:
 
-    python benchmarks/prebuild_cuda.py --arch 90 --out .device/kcache/kcache.tar.gz
+    python -m benchmarks.prebuild_cuda --arch 90 --out .device/kcache/kcache.tar.gz
 
 A GPU machine's minutes are scarce: kernels compiled here are not compiled there (Warp finds them
 by the module's content hash, which does not depend on the device), and a kernel that does not
@@ -23,19 +23,17 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "benchmarks"))
-sys.path.insert(0, str(ROOT / "tests"))
+import warp as wp
 
-import warp as wp  # noqa: E402
+import benchmarks
+from benchmarks.common import ROOT, kernel_modules, quiet_warp
 
 
 def import_all() -> list[str]:
-    """Import lcewarp's submodules, the benchmark scripts and the test modules (defining their kernels)."""
-    import lcewarp
-
-    names = [m.name for m in pkgutil.walk_packages(lcewarp.__path__, "lcewarp.") if not m.name.endswith("__main__")]
-    names += [p.stem for p in sorted((ROOT / "benchmarks").glob("*.py")) if p.stem != Path(__file__).stem]
+    """Import the benchmark and test modules (defining their kernels); lcewarp's own modules are
+    imported by kernel_modules. Returns the modules that could not be imported."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    names = [m.name for m in pkgutil.walk_packages(benchmarks.__path__, "benchmarks.")]
     names += [p.stem for p in sorted((ROOT / "tests").glob("test_*.py"))]
     failed = []
     for name in names:
@@ -51,10 +49,8 @@ def main():
     p.add_argument("--arch", type=int, default=90, help="CUDA compute capability x 10 (H100 and H200: 90)")
     p.add_argument("--out", type=Path, default=ROOT / ".device" / "kcache" / "kcache.tar.gz")
     a = p.parse_args()
-    wp.config.quiet = True
-    wp.init()
+    quiet_warp()
     failed = import_all()
-    from warp._src.context import user_modules
 
     suffix = f".sm{a.arch}.cubin"
     entries: dict[str, bytes] = {}
@@ -66,9 +62,7 @@ def main():
     built, skipped = 0, []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as scratch:
-        for name, module in sorted(user_modules.items()):
-            if not module._get_live_kernels():
-                continue
+        for name, module in kernel_modules("").items():
             identifier = module.get_module_identifier()
             if f"{identifier}/{identifier}{suffix}" in entries:
                 continue

@@ -2,7 +2,7 @@
 light (the whole array, and the 4 x 4 posts at the corner that meets the light first), the
 top-view pattern at 0, 40, 120 and 240 s, plus the USD stage's size if one exists.
 
-    python benchmarks/showcase_pictures.py RUN_DIR OUT_DIR
+    python -m benchmarks.showcase_pictures RUN_DIR OUT_DIR
 """
 
 from __future__ import annotations

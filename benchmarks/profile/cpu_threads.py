@@ -1,6 +1,6 @@
 """What the CPU threads buy: each threaded CPU part on one thread and on all cores, in one process.
 
-    python benchmarks/cpu_threads.py --posts 1 16 [--repeats 10]
+    python -m benchmarks.profile.cpu_threads --posts 1 16 [--repeats 10]
 
 Circular 30 x 150 um posts at 3 um, 75 um apart. Parts: the stiffness assembly (Gauss point terms
 and blocks by parity groups), the multigrid refresh (Galerkin rows), one V-cycle, one matrix
@@ -12,20 +12,42 @@ machine's speed drifts; the table keeps the best of each.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from common import device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
+from benchmarks.common import (
+    EquilibriumSolver,
+    LightTransport,
+    Model,
+    State,
+    device_line,
+    lamp_pair,
+    post_array_mesh,
+    print_table,
+    setup,
+    timed,
+)
+from benchmarks.common import lcewarp_device as lcedevice
 
-import lcewarp.device as lcedevice  # noqa: E402
-from lcewarp.light import LightTransport, lamp_pair  # noqa: E402
-from lcewarp.mechanics import EquilibriumSolver  # noqa: E402
-from lcewarp.model import Model  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+
+def threaded_parts(posts: int, device: str):
+    """(model, {part name: call}) for `posts` circular posts."""
+    model = Model(post_array_mesh(posts, spacing=75.0, shape="circle"), device=device)
+    solver = EquilibriumSolver(model)
+    state = State(model, trans_fraction=np.full(model.node_count, 0.9))
+    solver.assemble_hessian(state.positions, state.trans_fraction)
+    mg = solver.multigrid
+    r = wp.array(np.random.default_rng(0).standard_normal((model.node_count, 3)), dtype=wp.vec3d, device=device)
+    z = wp.zeros_like(r)
+    light = LightTransport(model, lamp_pair((1.0, 0.0, 0.0), 42.0), self_shadowing=False)
+    return model, {
+        "assembly (terms + blocks)": lambda: solver._assemble_values(state.positions, state.trans_fraction),
+        "multigrid refresh": mg.refresh,
+        "V-cycle": lambda: mg.apply(r, z),
+        "matrix product": lambda: solver.hessian_product(r, z),
+        "light march (2 lights)": lambda: (light.invalidate(), light.update(state, 0.0)),
+    }
 
 
 def main():
@@ -39,21 +61,7 @@ def main():
     real_cores = lcedevice.cpu_cores
     rows = []
     for posts in a.posts:
-        model = Model(post_array_mesh(posts, spacing=75.0, shape="circle"), device=device)
-        solver = EquilibriumSolver(model)
-        state = State(model, trans_fraction=np.full(model.node_count, 0.9))
-        solver.assemble_hessian(state.positions, state.trans_fraction)
-        mg = solver.multigrid
-        r = wp.array(np.random.default_rng(0).standard_normal((model.node_count, 3)), dtype=wp.vec3d, device=device)
-        z = wp.zeros_like(r)
-        light = LightTransport(model, lamp_pair((1.0, 0.0, 0.0), 42.0), self_shadowing=False)
-        parts = {
-            "assembly (terms + blocks)": lambda: solver._assemble_values(state.positions, state.trans_fraction),
-            "multigrid refresh": mg.refresh,
-            "V-cycle": lambda: mg.apply(r, z),
-            "matrix product": lambda: solver.hessian_product(r, z),
-            "light march (2 lights)": lambda: (light.invalidate(), light.update(state, 0.0)),
-        }
+        model, parts = threaded_parts(posts, device)
         for name, fn in parts.items():
             best = {}
             for threads in (1, cores, 1, cores):

@@ -1,9 +1,10 @@
 """Registers, spills and stack of every lcewarp CUDA kernel, without a GPU.
 
-    python benchmarks/gpu_registers.py [--arch 90] [--ptxas ptxas]
+    python -m benchmarks.profile.gpu_registers [--arch 90] [--ptxas ptxas]
 
 Runs a small scene on the CPU so that Warp creates every generic kernel's overloads (float64 and
-float32 stiffness), compiles the kernel modules ahead of time to PTX for the given architecture
+float32 stiffness), compiles lcewarp's kernel modules (every Warp module of the lcewarp package
+that holds kernels) ahead of time to PTX for the given architecture
 through Warp's NVRTC, and assembles that PTX with ``ptxas -v`` (CUDA toolkit; none is needed from
 Python). Prints one row per kernel: registers per thread, spill stores/loads and stack frame
 (bytes). Spills and a stack frame in a hot kernel mean local-memory traffic per thread and low
@@ -23,29 +24,22 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import warp as wp
 
-import warp as wp  # noqa: E402
-from common import print_table  # noqa: E402
-
-MODULES = [
-    "lcewarp.kernels.hex8",
-    "lcewarp.kernels.coarsening",
-    "lcewarp.kernels.linalg",
-    "lcewarp.kernels.optics",
-    "lcewarp.kernels.isomerization",
-    "lcewarp.kernels.discrete",
-]
+from benchmarks.common import (
+    MultigridPreconditioner,
+    State,
+    build,
+    hex8,
+    kernel_modules,
+    load_scene,
+    print_table,
+    quiet_warp,
+)
 
 
 def instantiate_overloads() -> None:
     """Run a few steps of a small two-post scene on the CPU with each stiffness precision."""
-    from lcewarp.kernels import hex8
-    from lcewarp.multigrid import MultigridPreconditioner
-    from lcewarp.runner import build
-    from lcewarp.scene import load_scene
-    from lcewarp.state import State
-
     for precision in ("float64", "float32"):
         scene = load_scene(
             {
@@ -99,15 +93,13 @@ def main():
     a = p.parse_args()
     if not shutil.which(a.ptxas):
         sys.exit(f"ptxas not found ({a.ptxas}): install the CUDA toolkit or pass --ptxas")
-    wp.config.quiet = True
-    wp.init()
+    quiet_warp()
     instantiate_overloads()
     isa = ptxas_version(a.ptxas)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in MODULES:
-            __import__(name)
-            for path in wp.compile_aot_module(name, arch=a.arch, use_ptx=True, module_dir=tmp):
+        for name, module in kernel_modules("lcewarp").items():
+            for path in wp.compile_aot_module(module, arch=a.arch, use_ptx=True, module_dir=tmp):
                 text = path.read_bytes().replace(b"\0", b"").decode()
                 text = re.sub(r"^\.version \d+\.\d+", f".version {isa[0]}.{isa[1]}", text, count=1, flags=re.M)
                 fixed = Path(tmp) / "assemble.ptx"

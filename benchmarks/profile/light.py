@@ -1,9 +1,9 @@
 """Where the light update's time goes: each kernel alone, the march with and without its BVH
 queries, a bare BVH cast of one ray per node, and the BVH and launch settings.
 
-    python benchmarks/light_profile.py --device cuda --posts 400
+    python -m benchmarks.profile.light --device cuda --posts 400
 
-The scene is the run's (bench_arrays, issue 5's target): circular posts at 75 um, fresh material,
+The scene is the run's light of the light/<N>posts cases: circular posts at 75 um, fresh material,
 the lamp pair horizontal along the row axis, self-shadowing off. Each time is the median of
 synchronized repeats of one launch (ms). "hexes" and "BVH casts" are per ray (last light);
 "warp efficiency" is the mean over warps of 32 consecutive rays of mean/max work (hexes + casts):
@@ -13,25 +13,31 @@ below 1 where rays of one warp differ in length.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from common import copy_bandwidth, device_line, post_array_mesh, print_table, setup, timed  # noqa: E402
-
-from lcewarp.device import cpu_chunks  # noqa: E402
-from lcewarp.kernels import optics  # noqa: E402
-from lcewarp.light import BOUNDS_CHUNK, MIN_RAYS_PER_THREAD, LightTransport, lamp_pair  # noqa: E402
-from lcewarp.model import Model  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+from benchmarks.common import (
+    BOUNDS_CHUNK,
+    MIN_RAYS_PER_THREAD,
+    LightTransport,
+    Model,
+    State,
+    copy_bandwidth,
+    cpu_chunks,
+    device_line,
+    lamp_pair,
+    optics,
+    post_array_mesh,
+    print_table,
+    setup,
+    timed,
+)
 
 
 @wp.kernel(enable_backward=False)
 def bare_cast(points: wp.array(dtype=wp.vec3), bvh: wp.uint64, direction: wp.vec3, hit_t: wp.array(dtype=wp.float32)):
-    """One BVH ray cast per node (the floor the issue quotes: 1.8 ms for 400 posts on an H100)."""
+    """One BVH ray cast per node: the floor of any march that casts once per ray."""
     i = wp.tid()
     q = wp.mesh_query_ray(bvh, points[i] + 1.0e-4 * direction, direction, 1.0e7)
     hit_t[i] = wp.where(q.result, q.t, -1.0)
@@ -146,9 +152,10 @@ def main():
     cast_s = casts_total / n * bare_s
     bandwidth = copy_bandwidth(device, 256)
     gathered = 160.0 * hex_steps / max(march_s - cast_s, 1e-9)
+    rest_ms = 1e3 * (march_s - cast_s)
     print(
         f"\nroofline (1 light): {hex_steps:.3g} hex steps and {casts_total:.3g} BVH casts in {1e3 * march_s:.2f} ms; "
-        f"the casts at the bare-cast rate would take {1e3 * cast_s:.2f} ms; the rest, {1e3 * (march_s - cast_s):.2f} ms, "
+        f"the casts at the bare-cast rate would take {1e3 * cast_s:.2f} ms; the rest, {rest_ms:.2f} ms, "
         f"gathers {gathered / 1e9:.0f} GB/s at 160 B per hex step = {100 * gathered / bandwidth:.0f}% of the measured "
         f"copy bandwidth ({bandwidth / 1e9:.0f} GB/s)"
     )
@@ -186,12 +193,14 @@ def main():
             out = other.march_outputs(1)
             wp.launch(optics.march_optical_depth, dim=n, inputs=other.march_inputs(1) + [0], outputs=out, device=device)
             differ = int((np.abs(other.optical_depth[1].numpy() - reference) > 1e-4).sum())
+            march_other = launch(optics.march_optical_depth, other.march_inputs(1) + [0], out)
+            cast_other = launch(bare_cast, [other.points, other.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t])
             rows.append(
                 {
                     "BVH": constructor,
                     "leaf": leaf or "default",
-                    "march ms": f"{1e3 * timed(launch(optics.march_optical_depth, other.march_inputs(1) + [0], out), device, repeats=a.repeats):.3f}",
-                    "bare cast ms": f"{1e3 * timed(launch(bare_cast, [other.points, other.bvh.id, wp.vec3(*lights[1].toward_light)], [hit_t]), device, repeats=a.repeats):.3f}",
+                    "march ms": f"{1e3 * timed(march_other, device, repeats=a.repeats):.3f}",
+                    "bare cast ms": f"{1e3 * timed(cast_other, device, repeats=a.repeats):.3f}",
                     "refit ms": f"{1e3 * timed(other.bvh.refit, device, repeats=a.repeats):.3f}",
                     "depths differ (nodes)": differ,
                 }

@@ -1,8 +1,8 @@
-"""Light update time inside a run (the array benchmark's scene), step by step, with hexes per ray.
+"""Light update time inside a run (the run/<N>posts cases' scene), step by step, with hexes per ray.
 
-    python benchmarks/light_in_run.py --device cuda --posts 400 [--steps 3] [--dt 1] [--direction 1 0 0]
+    python -m benchmarks.profile.light_in_run --device cuda --posts 400 [--steps 3] [--dt 1] [--direction 1 0 0]
 
-bench_arrays times the light stage of whole steps; this shows each step's light update alone
+The run/<N>posts cases time the light stage of whole steps; this shows each step's light update alone
 (synchronized, best of 3) and the march's hexes per ray, to see how the deformed shape and the
 bleaching change its cost. On CUDA each step also lists its kernels in launch order (CUDA activity
 time: the surface march's two stages per light) and each light's steps per ray.
@@ -26,21 +26,22 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import types
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from bench_arrays import array_scene  # noqa: E402
-from common import device_line, setup, timed  # noqa: E402
-
-from lcewarp.device import launch_rows  # noqa: E402
-from lcewarp.kernels import optics  # noqa: E402
-from lcewarp.runner import build  # noqa: E402
-from lcewarp.scene import SimulationSection, load_scene  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+from benchmarks.common import (
+    State,
+    array_scene,
+    build,
+    default_light_transport,
+    device_line,
+    launch_rows,
+    load_scene,
+    optics,
+    setup,
+    timed,
+)
 
 
 def warp_model(light, j: int, order: wp.array) -> tuple[float, float]:
@@ -147,7 +148,7 @@ def main():
     p.add_argument("--direction", type=float, nargs=3, default=[1.0, 0.0, 0.0])
     p.add_argument(
         "--transport",
-        default=SimulationSection.model_fields["light_transport"].default,
+        default=default_light_transport(),
         help="simulation.light_transport (march, surface_march, recursion; default: a scene's)",
     )
     p.add_argument("--light-cutoff", type=float, default=None, help="simulation.light_cutoff (default: the scene's)")
@@ -161,22 +162,9 @@ def main():
     a = p.parse_args()
     device = setup(a.device)
     print(device_line(device), f"light transport {a.transport}")
-    opts = types.SimpleNamespace(
-        warmup=0,
-        steps=a.steps,
-        dt=a.dt,
-        voxel=3.0,
-        coupling="split",
-        rtol=1e-6,
-        spacing=75.0,
-        size=30.0,
-        height=150.0,
-        intensity=42.0,
-        stiffness_precision="float64",
-        light_transport=a.transport,
+    scene = array_scene(
+        a.posts, dt=a.dt, duration=(2 * a.steps + 1) * a.dt, light_transport=a.transport, direction=a.direction
     )
-    scene = array_scene(a.posts, opts)
-    scene["lights"][0]["direction"] = list(a.direction)
     if a.light_cutoff is not None:
         scene["simulation"]["light_cutoff"] = a.light_cutoff
     s = build(load_scene(scene), device)

@@ -1,8 +1,8 @@
 """Where a multigrid PCG iteration spends its GPU time: per-kernel CUDA activity of V-cycles.
 
-    python benchmarks/profile_multigrid.py --device cuda --posts 1 16
+    python -m benchmarks.profile.multigrid --device cuda --posts 1 16
 
-Builds the 30x30x150 um post benchmark model (bench_mechanics), assembles the stiffness of an
+Builds the 30x30x150 um post model of the mechanics cases, assembles the stiffness of an
 activated state, then times (a) one V-cycle, launched kernel by kernel, per kernel with Warp's
 CUDA activity timing, (b) the block sparse matrix-vector product, and (c) a whole PCG solve
 through the captured graph for both preconditioners (iterations, ms per iteration).
@@ -11,20 +11,21 @@ through the captured graph for both preconditioners (iterations, ms per iteratio
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from bench_mechanics import activation  # noqa: E402
-from common import device_line, post_array_mesh, setup  # noqa: E402
-
-from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
-from lcewarp.model import Model  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+from benchmarks.common import (
+    EquilibriumSolver,
+    Model,
+    SolverOptions,
+    State,
+    activation,
+    device_line,
+    post_array_mesh,
+    setup,
+)
 
 
 def main():

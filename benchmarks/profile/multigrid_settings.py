@@ -1,8 +1,8 @@
-"""The multigrid's settings on the peers' post (bench_peers, n = 10, plain element): smoothing
+"""The multigrid's settings on the peers' post (the peers/n10-plain cases): smoothing
 degrees, coarsest size, stiffness storage and (CUDA) a block row per warp against PCG iterations
 and solve time.
 
-    python benchmarks/multigrid_settings.py --device cuda
+    python -m benchmarks.profile.multigrid_settings --device cuda
 
 One post is small for a GPU: every kernel of a V-cycle is short, so the number of launches, not
 the arithmetic, sets an iteration's time; this shows which settings trade iterations for launches
@@ -13,21 +13,22 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from common import device_line, print_table, setup  # noqa: E402
-from profile_newton import peers_case  # noqa: E402
-
-from lcewarp import device as lcewarp_device  # noqa: E402
-from lcewarp import multigrid  # noqa: E402
-from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+from benchmarks.common import (
+    EquilibriumSolver,
+    SolverOptions,
+    State,
+    device_line,
+    lcewarp_device,
+    multigrid,
+    print_table,
+    setup,
+)
+from benchmarks.profile.newton import peers_case
 
 SETTINGS = [  # (sweeps, coarse_sweeps, max_coarse_nodes, stiffness precision, CUDA row lanes)
     (3, 6, 120, "float64", False),
@@ -56,8 +57,8 @@ def main():
     for sweeps, coarse_sweeps, max_coarse, precision, lanes in SETTINGS:
         lcewarp_device.LANES_MAX_ROWS = default_lanes if lanes else 0
 
-        def patched(self, solver, *args, **kwargs):
-            init(self, solver, sweeps=sweeps, coarse_sweeps=coarse_sweeps, max_coarse_nodes=max_coarse)
+        def patched(self, solver, *args, _setting=(sweeps, coarse_sweeps, max_coarse), **kwargs):
+            init(self, solver, sweeps=_setting[0], coarse_sweeps=_setting[1], max_coarse_nodes=_setting[2])
 
         multigrid.MultigridPreconditioner.__init__ = patched
         try:

@@ -1,9 +1,9 @@
 """Where a Newton solve's time goes: exclusive wall time of each phase of EquilibriumSolver
 (synchronized around every phase, so the sum is a little above an unprofiled solve).
 
-    python benchmarks/profile_newton.py --device cuda [--case peers|warm]
+    python -m benchmarks.profile.newton --device cuda [--case peers|warm]
 
-peers: the peers' post from rest (bench_peers, plain element, n = 10); warm: one 30x30x150 um
+peers: the peers' post from rest (the peers/n10-plain cases); warm: one 30x30x150 um
 post re-solved after a small change of its cis field (the run's typical solve). Prints, per phase,
 calls and milliseconds per solve (median of the repeats), and what is left outside the phases
 (Python, host arithmetic, launches of the Newton loop itself). On CUDA it then prints each kernel's
@@ -13,24 +13,25 @@ activity time in one assembly, one V-cycle and one Hessian product, launched one
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
-import sys
 import time
 from collections import defaultdict
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
+import warp as wp
 
-import numpy as np  # noqa: E402
-import warp as wp  # noqa: E402
-from common import device_line, print_table, setup  # noqa: E402
-
-from lcewarp.geometry import build_hex_mesh, post_structure  # noqa: E402
-from lcewarp.material import Material  # noqa: E402
-from lcewarp.mechanics import EquilibriumSolver, SolverOptions  # noqa: E402
-from lcewarp.model import Model  # noqa: E402
-from lcewarp.state import State  # noqa: E402
+from benchmarks.common import (
+    EquilibriumSolver,
+    Model,
+    SolverOptions,
+    State,
+    device_line,
+    lcewarp_device,
+    peer_post,
+    post_array_mesh,
+    print_table,
+    setup,
+)
 
 PHASES = (
     "load_norm",
@@ -73,18 +74,13 @@ def instrument(solver, device):
 
 
 def peers_case(device):
-    n, voxel = 10, 3.0
-    mesh = build_hex_mesh([post_structure("square", n * voxel, 5 * n * voxel, voxel)])
-    force = np.zeros((mesh.node_count, 3))
-    np.add.at(force[:, 0], mesh.hexes.ravel(), 3.4e7 * 10 / n * 1e-12 * voxel**3 / 8)
-    material = Material(Im=math.inf, volumetric="quadratic", alpha_ratio=0.0, locking_free=False)
-    model = Model(mesh, material, device=device, external_force=force)
+    model, _ = peer_post(device, 10, locking_free=False)
     solver = EquilibriumSolver(model)
     return solver, lambda: State(model)
 
 
 def warm_case(device):
-    mesh = build_hex_mesh([post_structure("square", 30.0, 150.0, 3.0)])
+    mesh = post_array_mesh(1)
     model = Model(mesh, device=device)
     solver = EquilibriumSolver(model, SolverOptions(rtol=1e-6))
     x = mesh.rest_positions
@@ -113,9 +109,7 @@ def main():
     )
     a = p.parse_args()
     if a.no_lanes:
-        import lcewarp.device
-
-        lcewarp.device.LANES_MAX_ROWS = 0
+        lcewarp_device.LANES_MAX_ROWS = 0
     device = setup(a.device)
     print(device_line(device))
     solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)
