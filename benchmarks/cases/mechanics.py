@@ -87,7 +87,7 @@ def kernel_case(device: str, posts: int, kernel: str, precision: str) -> Timed:
 
     def figure(seconds):
         t = float(np.median(seconds))
-        return f"{count / t:.3g} {unit}/s, {100 * moved / t / bandwidth:.0f}% of copy bandwidth"
+        return f"{count / t:.3g} {unit}/s, {100 * moved / t / bandwidth:.2g}% of copy bandwidth"
 
     return Timed(call, figure, f"{E:,} hexes, {B:,} blocks, {precision}")
 
