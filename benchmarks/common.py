@@ -31,7 +31,7 @@ from lcewarp.model import Model
 from lcewarp.multigrid import MultigridPreconditioner
 from lcewarp.reduced import PostArray
 from lcewarp.reduced.discrete import DiscreteModel
-from lcewarp.runner import build
+from lcewarp.engine import build
 from lcewarp.scene import SimulationSection, load_scene
 from lcewarp.state import State
 

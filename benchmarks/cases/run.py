@@ -1,4 +1,4 @@
-"""Whole-step cases: scenes built the way ``lcewarp run`` builds them (lcewarp.runner.build: one
+"""Whole-step cases: scenes built the way ``lcewarp run`` builds them (lcewarp.engine.build: one
 mesh, one BVH, one equilibrium solve per step for all posts), timed one Simulation.step at a time.
 
 - ``run/default``: scenes/default.toml (the dancing post at 6 um, dt = 2 s);
