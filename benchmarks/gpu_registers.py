@@ -29,18 +29,18 @@ import warp as wp  # noqa: E402
 from common import print_table  # noqa: E402
 
 MODULES = [
-    "lcewarp.kernels.hex8",
-    "lcewarp.kernels.coarsening",
-    "lcewarp.kernels.linalg",
-    "lcewarp.kernels.optics",
-    "lcewarp.kernels.isomerization",
-    "lcewarp.kernels.discrete",
+    "lcewarp.kernels.mechanics.hex8",
+    "lcewarp.kernels.mechanics.coarsening",
+    "lcewarp.kernels.mechanics.linalg",
+    "lcewarp.kernels.optics.march",
+    "lcewarp.kernels.chemistry.isomerization",
+    "lcewarp.kernels.reduced.discrete",
 ]
 
 
 def instantiate_overloads() -> None:
     """Run a few steps of a small two-post scene on the CPU with each stiffness precision."""
-    from lcewarp.kernels import hex8
+    from lcewarp.kernels.mechanics import hex8
     from lcewarp.multigrid import MultigridPreconditioner
     from lcewarp.runner import build
     from lcewarp.scene import load_scene

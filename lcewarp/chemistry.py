@@ -6,7 +6,7 @@ import math
 
 import warp as wp
 
-from lcewarp.kernels import isomerization
+from lcewarp.kernels.chemistry import isomerization
 
 
 class Isomerization:

@@ -9,7 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from lcewarp.kernels.linalg import ROW_LANES
+from lcewarp.kernels.mechanics.linalg import ROW_LANES
 
 _initialized = False
 

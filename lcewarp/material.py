@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from lcewarp.kernels.hyperelastic import MaterialParams
+from lcewarp.kernels.mechanics.hyperelastic import MaterialParams
 
 VOLUMETRIC_LAWS = {"log": 0, "quadratic": 1}
 GAS_CONSTANT = 8.314462618  # J/(mol K)

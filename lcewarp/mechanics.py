@@ -35,7 +35,7 @@ import numpy as np
 import warp as wp
 
 from lcewarp.device import HostGraph, launch, launch_element_groups, launch_rows
-from lcewarp.kernels import hex8, linalg, stiffness_cpu
+from lcewarp.kernels.mechanics import hex8, linalg, stiffness_cpu
 
 
 class EquilibriumError(RuntimeError):

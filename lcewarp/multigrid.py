@@ -28,7 +28,7 @@ import warp as wp
 
 from lcewarp.device import launch_rows
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
-from lcewarp.kernels import coarsening, linalg
+from lcewarp.kernels.mechanics import coarsening, linalg
 from lcewarp.topology import stored_blocks
 
 

@@ -34,8 +34,8 @@ import warp as wp
 
 from lcewarp.chemistry import Isomerization
 from lcewarp.effects import order_parameter, temperature_at
-from lcewarp.kernels.isomerization import average_fields, split_error_estimate
-from lcewarp.kernels.linalg import extrapolate_to
+from lcewarp.kernels.chemistry.isomerization import average_fields, split_error_estimate
+from lcewarp.kernels.mechanics.linalg import extrapolate_to
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.scene import MaterialSection, SimulationSection

@@ -12,7 +12,7 @@ import warp as wp
 from mechanics_helpers import body_force_load, post_model, solve, tip_displacement, top_face_load, with_rest_positions
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
-from lcewarp.kernels import linalg
+from lcewarp.kernels.mechanics import linalg
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
@@ -433,7 +433,7 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
 def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
     """The solver assembles with 36 threads per element on CUDA and one per element on the CPU:
     both must give the same blocks, on an activated, bent post (float64 and float32 storage)."""
-    from lcewarp.kernels import hex8, stiffness_cpu
+    from lcewarp.kernels.mechanics import hex8, stiffness_cpu
 
     model = post_model(device, 12.0, 48.0, 3.0, theta=0.6)
     x = model.mesh.rest_positions[:, 0]

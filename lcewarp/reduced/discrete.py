@@ -246,7 +246,7 @@ class DiscreteModel:
         import warp as wp
 
         from lcewarp.device import init_warp
-        from lcewarp.kernels import discrete as kd
+        from lcewarp.kernels.reduced import discrete as kd
         from lcewarp.material import Material
 
         init_warp()

@@ -15,7 +15,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ONE, ZERO, overload_block_types
+from ..common import HALF, ONE, ZERO, overload_block_types
 
 
 @wp.func

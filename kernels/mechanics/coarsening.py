@@ -9,7 +9,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, overload_block_types, shape_grad_ref, shape_value
+from ..common import HALF, ONE, ZERO, gauss_point, hex_corner_sign, overload_block_types, shape_grad_ref, shape_value
 from .hex8 import GaussPointTerms, add_block_pair, gauss_point_block, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 

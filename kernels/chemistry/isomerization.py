@@ -13,7 +13,7 @@ relaxation_rate = 1/tau in 1/s (0 switches thermal relaxation off).
 
 import warp as wp
 
-from .common import ONE, ZERO
+from ..common import ONE, ZERO
 
 
 @wp.func

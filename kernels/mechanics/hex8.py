@@ -22,7 +22,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import (
+from ..common import (
     HALF,
     ONE,
     TWO,

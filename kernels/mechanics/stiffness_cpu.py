@@ -12,7 +12,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import HALF, ZERO, gauss_point, mat83d, overload_block_types, shape_grad_ref
+from ..common import HALF, ZERO, gauss_point, mat83d, overload_block_types, shape_grad_ref
 from .hex8 import GaussPointTerms, add_block_pair, mean_dilatation_moduli, upper_pair
 from .hyperelastic import MaterialParams
 

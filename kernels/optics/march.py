@@ -20,7 +20,7 @@ the post axis) are resolved towards the material side, the limit of rays just in
 
 import warp as wp
 
-from .common import ZERO
+from ..common import ZERO
 
 # Local node lists of the six hex faces (outward), as in lcewarp/geometry/voxel.py.
 FACE_NODES = wp.constant(

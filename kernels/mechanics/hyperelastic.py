@@ -19,7 +19,7 @@ Hessians from dI1/dF = 2F, dJ/dF = cof F and their second derivatives.
 
 import warp as wp
 
-from .common import HALF, INF, ONE, TEN_NINTHS, TWO_THIRDS, ZERO
+from ..common import HALF, INF, ONE, TEN_NINTHS, TWO_THIRDS, ZERO
 
 
 @wp.struct

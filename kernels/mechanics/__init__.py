@@ -1,0 +1,1 @@
+"""Kernels of the quasi-static mechanics (lcewarp/mechanics.py, lcewarp/multigrid.py)."""

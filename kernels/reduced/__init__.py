@@ -1,0 +1,1 @@
+"""Kernels of the reduced tiers (lcewarp/reduced/discrete.py)."""
