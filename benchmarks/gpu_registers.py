@@ -32,8 +32,12 @@ MODULES = [
     "lcewarp.kernels.mechanics.hex8",
     "lcewarp.kernels.mechanics.coarsening",
     "lcewarp.kernels.mechanics.linalg",
+    "lcewarp.kernels.mechanics.multigrid",
+    "lcewarp.kernels.optics.fields",
     "lcewarp.kernels.optics.march",
+    "lcewarp.kernels.optics.recursion",
     "lcewarp.kernels.chemistry.isomerization",
+    "lcewarp.kernels.simulation",
     "lcewarp.kernels.reduced.discrete",
 ]
 
@@ -78,7 +82,7 @@ def instantiate_overloads() -> None:
         wp.launch(
             hex8.element_stiffness,
             dim=m.element_count * 36,
-            inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+            inputs=[m.director, m.element_blocks, solver.material_params, solver.gauss_terms],
             outputs=[solver.values],
             device="cpu",
         )

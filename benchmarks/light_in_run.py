@@ -85,9 +85,13 @@ def decompose(
     order = base[-1]
 
     def stage(points=None, attenuation=None, bvh=None, use_bvh=None, nodes=None) -> float:
-        # march_inputs' positions: points 0, attenuation 6, BVH 7, use_bvh 8, nodes last
-        inputs = list(base)
-        for index, value in ((0, points), (6, attenuation), (7, bvh), (8, use_bvh), (-1, nodes)):
+        # march_inputs' positions: the transport's settings 2 (a fresh struct: its BVH and
+        # use_bvh), points 4, attenuation 5, nodes last
+        inputs = light.march_inputs(j, stage=optics.SURFACE_RAYS)
+        for name, value in (("bvh", bvh), ("use_bvh", use_bvh)):
+            if value is not None:
+                setattr(inputs[2], name, value)
+        for index, value in ((4, points), (5, attenuation), (-1, nodes)):
             if value is not None:
                 inputs[index] = value
         rows = inputs[-1].shape[0]

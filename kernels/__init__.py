@@ -1,16 +1,34 @@
-"""Warp kernels of lcewarp (installed as ``lcewarp.kernels``).
+"""Warp kernels of lcewarp (installed as ``lcewarp.kernels``), laid out as the code that launches
+them: each lcewarp module launches kernels from one kernels module or package, and each of those
+names its launcher in its docstring.
 
-One physics term per module, module-level ``@wp.kernel`` / ``@wp.func`` only, so that Warp's
-kernel cache (under the home directory) is reused across runs and CI clones:
+=============================  ==========================================================
+launcher                       kernels
+=============================  ==========================================================
+lcewarp/light.py               ``optics/`` (rays, march, recursion, fields)
+lcewarp/mechanics.py           ``mechanics/`` (hex8, stiffness_cpu, linalg)
+lcewarp/multigrid.py           ``mechanics/`` (multigrid, coarsening, linalg)
+lcewarp/chemistry.py           ``chemistry/`` (isomerization)
+lcewarp/simulation.py          ``simulation``
+lcewarp/reduced/discrete.py    ``reduced/`` (discrete)
+=============================  ==========================================================
 
-- ``common``: scalar/vector types, hex8 shape functions and Gauss points.
-- ``hyperelastic``: the LCE free-energy density (bulk ln^2 J, Gent, nematic coupling) and its
-  invariant derivatives, as pure ``@wp.func``.
-- ``hex8``: element loops: energy, forces (gradient), stiffness (Hessian) assembly, validity.
-- ``linalg``: block-sparse (3x3 blocks, stored slot-major) matrix-vector product, block-Jacobi preconditioner and the
-  device-side pieces of the preconditioned conjugate-gradient solve.
-- ``coarsening``: the multigrid's first coarse operator assembled from the fine elements.
-- ``stiffness_cpu``: the element stiffness one element per thread (the CPU's layout).
+``common`` holds what several packages share: scalar/vector types, the hex8 reference element
+(shape functions, Gauss points) and the mesh tables as the kernels see them (HexTopology,
+BoundarySurface, built once by lcewarp/model.py); lcewarp/material.py builds
+``mechanics.hyperelastic.MaterialParams``.
 
-Units: micrometres, seconds, MPa (forces in uN, energies in pJ).
+Kernels and functions are module-level (or made at import by a factory, for variants compiled
+from one definition), so that Warp's kernel cache (under the home directory) is reused across
+runs and CI clones. Kernel parameters come in groups, in this order, each under a comment:
+
+- ``# Model:`` arrays and constants of the lcewarp.model.Model (the mesh, its topology, the
+  constraints: what does not change while a scene runs), or of the reduced model;
+- ``# State in:`` / ``# State out:`` fields of lcewarp.state.State (positions, trans fraction,
+  intensity), or of the reduced model's state, read / written;
+- ``# In:`` / ``# Out:`` the rest: the launcher's own buffers and settings, the material
+  constants of a solver, launch parameters. A kernel of independent rows takes ``first``, its
+  first row, as its last input (lcewarp.device.launch_rows).
+
+Units: micrometres, seconds, MPa (forces in uN, energies in pJ), mW/cm^2.
 """

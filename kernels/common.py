@@ -1,4 +1,5 @@
-"""Shared types and the trilinear hexahedron (hex8) reference element.
+"""Shared types, the trilinear hexahedron (hex8) reference element and the mesh tables as the
+kernels see them (HexTopology, BoundarySurface: built once by lcewarp/model.py).
 
 Node order of a hex (local index a -> corner of the unit cube, (x, y, z) bits)::
 
@@ -85,3 +86,26 @@ def cofactor(F: wp.mat33d) -> wp.mat33d:
     c1 = wp.cross(f2, f0)
     c2 = wp.cross(f0, f1)
     return wp.mat33d(c0[0], c1[0], c2[0], c0[1], c1[1], c2[1], c0[2], c1[2], c2[2])
+
+
+@wp.struct
+class HexTopology:
+    """The hex mesh's connectivity (Model.topology): what a ray needs to go from a node into a hex
+    and from hex to hex. Int32 index arrays, built once per model (lcewarp/topology.py)."""
+
+    hexes: wp.array2d(dtype=wp.int32)  # (E, 8) node indices, in the corner order above
+    face_neighbors: wp.array2d(dtype=wp.int32)  # (E, 6) the hex across each face (voxel.HEX_FACES order), -1 outside
+    node_element_offsets: wp.array(dtype=wp.int32)  # (N + 1,) CSR of the hexes around each node ...
+    node_elements: wp.array(dtype=wp.int32)  # ... the hexes ...
+    node_element_corner: wp.array(dtype=wp.int32)  # ... and the node's local corner in each
+
+
+@wp.struct
+class BoundarySurface:
+    """The boundary faces of every structure, split along their 0-2 diagonal into the triangles the
+    BVH holds (Model.surface), and which structure each triangle and each node belongs to."""
+
+    triangles: wp.array(dtype=wp.int32)  # (3 T,) node indices of the triangles, outward
+    triangle_element: wp.array(dtype=wp.int32)  # (T,) the hex behind each triangle
+    triangle_structure: wp.array(dtype=wp.int32)  # (T,) its structure
+    node_structure: wp.array(dtype=wp.int32)  # (N,) the structure of each node

@@ -10,7 +10,7 @@ from lcewarp.kernels.chemistry import isomerization
 
 
 class Isomerization:
-    """n_t per node under the intensity held over each step (kernels/isomerization.py).
+    """n_t per node under the intensity held over each step (kernels/chemistry/isomerization.py).
 
     relaxation_time: tau, s (math.inf: no thermal relaxation, the relaxation term is not used);
     excitation_per_intensity: Gamma I per mW/cm^2, 1/s.

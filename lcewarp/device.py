@@ -105,7 +105,7 @@ class HostGraph:
     and replayed. A Warp launch from Python packs its arguments each time (~20-35 us with a dozen
     arguments, plus launch_rows' chunking); a replayed one costs ~4 us. The PCG iteration of one
     post on the CPU is ~50 launches of 0.05-1 ms each: replaying it took the peers' post from
-    1.38-1.42 to 1.08-1.12 s on 2 cores (session 9).
+    1.38-1.42 to 1.08-1.12 s on 2 cores.
 
     Only launches made through :func:`launch` and :func:`launch_rows` are recorded: a function
     captured here must launch through them alone (a direct ``wp.launch`` would run once, at
@@ -173,11 +173,11 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
 MIN_ROWS_PER_THREAD = 16384
 
-# On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/linalg.py ROW_LANES) runs a row
+# On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/mechanics/linalg.py ROW_LANES) runs a row
 # per warp: on small meshes a thread per row leaves most of the GPU idle and each kernel waits on a
 # thread's chain of 27 dependent block loads; on large ones the thread-per-row kernels read the
 # slot-major blocks coalesced, near the copy bandwidth. Measured on an H100, warm multigrid solves
-# of bench_mechanics.py --lanes-max-rows (benchmarks/results/gpu-2026-12-14-session11.txt), ms with
+# of bench_mechanics.py --lanes-max-rows (benchmarks/results, the H100 run of 2026-12-14), ms with
 # the lanes off / on up to 131,072 rows / on everywhere: 1 post (6,171 rows) 31.5 / 12.6 / 17.7,
 # 4 posts 38.6 / 21.0 / 21.9, 16 posts (99k rows) 56.0 / 57.4 / 57.7, 36 posts 90.6 / 85.7 / 120,
 # 100 posts 197 / 219 / 328: they win up to ~30k rows (36 posts' first coarse level) and lose from

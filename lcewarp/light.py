@@ -2,7 +2,7 @@
 
 A :class:`DirectionalLight` is an ideal distant source: a propagation direction, an intensity
 (mW/cm^2) and an on/off schedule. :class:`LightTransport` computes, every step, the intensity
-reaching each node through the current shape and chemistry (kernels/optics.py), with a Warp BVH
+reaching each node through the current shape and chemistry (kernels/optics/), with a Warp BVH
 over the boundary of every structure so that posts shadow each other and themselves.
 """
 
@@ -81,13 +81,15 @@ def lamp_pair(
 
 
 def ray_space(toward_light) -> optics.RaySpace:
-    """The shear of kernels/optics.py RaySpace for rays along `toward_light` (unit 3-vector)."""
+    """kernels/optics/rays.py RaySpace (the direction and its shear) for rays along `toward_light`
+    (unit 3-vector)."""
     d = np.asarray(toward_light, dtype=np.float64)
     kz = int(np.argmax(np.abs(d)))
     kx, ky = (kz + 1) % 3, (kz + 2) % 3
     if d[kz] < 0.0:
         kx, ky = ky, kx
     ray = optics.RaySpace()
+    ray.direction = wp.vec3(*d)
     ray.kx, ray.ky, ray.kz = kx, ky, kz
     ray.shear = wp.vec3(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz])
     return ray
@@ -97,7 +99,7 @@ def ray_space(toward_light) -> optics.RaySpace:
 MIN_RAYS_PER_THREAD = 8192
 # LightTransport's transports (its docstring says what each does and costs).
 TRANSPORTS = ("march", "surface_march", "recursion")
-# Nodes per thread of the structure bounds: 400 posts on an H100 (session 14, light_profile.py)
+# Nodes per thread of the structure bounds: 400 posts on an H100 (light_profile.py)
 # 0.28 ms at 256, 0.13 at 64, 0.12 at 32 and 16: at 256 too few threads (8k) fill the GPU.
 BOUNDS_CHUNK = 32
 
@@ -114,7 +116,7 @@ def faces_along(mesh, direction, tolerance: float = 1e-6) -> np.ndarray:
 class MarchScratch:
     """A light's march buffers: its hexes and BVH casts per ray (path_steps, bvh_queries: what
     the march costs), and for the surface march what its first stage gave each node
-    (outside_ready: kernels/optics.py NOT_MARCHED, OWN_RAY_MARCHED, OUTSIDE_MARCHED) and the light
+    (outside_ready: kernels/optics/march.py NOT_MARCHED, OWN_RAY_MARCHED, OUTSIDE_MARCHED) and the light
     arriving from outside there (outside_depth, optical depth), which the second stage reads."""
 
     def __init__(self, n: int, surface: bool):
@@ -290,17 +292,7 @@ class LightTransport:
         wp.launch(
             optics.surface_stage_marches,
             dim=nodes.shape[0],
-            inputs=[
-                self.points,
-                m.hexes,
-                m.face_neighbors,
-                m.node_element_offsets,
-                m.node_elements,
-                m.node_element_corner,
-                nodes,
-                wp.vec3(*light.toward_light),
-                int(self.self_shadowing),
-            ],
+            inputs=[m.topology, ray_space(light.toward_light), int(self.self_shadowing), self.points, nodes],
             outputs=[marched],
             device=m.device,
         )
@@ -376,7 +368,7 @@ class LightTransport:
         wp.launch(
             optics.structure_bounds,
             dim=(m.node_count + chunk - 1) // chunk,
-            inputs=[self.points, m.structure_of_node, chunk],
+            inputs=[m.structure_of_node, self.points, chunk],
             outputs=[self.structure_lower, self.structure_upper],
             device=m.device,
         )
@@ -432,35 +424,35 @@ class LightTransport:
         self._last_marched = k
 
     def march_inputs(self, k: int, use_bvh: bool | None = None, stage: int = optics.EXACT_RAYS) -> list:
-        """The inputs of kernels/optics.py march_optical_depth (or a surface-march stage's kernel)
-        for light k but its last, the first row (use_bvh=False: rays end where they leave their
-        structure, for profiling); the nodes list is the first stage's for SURFACE_RAYS."""
+        """The inputs of kernels/optics/march.py march_optical_depth (or a surface-march stage's
+        kernel) for light k but its last, the first row: the model's topology and boundary surface,
+        the transport's settings (a fresh optics.Transport; use_bvh=False: rays end where they leave
+        their structure, for profiling), the light's RaySpace, the float32 points, the attenuation
+        and the nodes list (the first stage's for SURFACE_RAYS)."""
         m = self.model
-        use_bvh = self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None
         return [
-            self.points,
-            m.hexes,
-            m.face_neighbors,
-            m.node_element_offsets,
-            m.node_elements,
-            m.node_element_corner,
-            self.attenuation,
-            self.bvh.id if self.bvh is not None else 0,
-            int(use_bvh),
-            m.triangle_element,
-            m.triangle_structure,
-            m.structure_of_node,
-            int(self.inter_shadowing),
-            int(self.self_shadowing),
-            self.structure_lower,
-            self.structure_upper,
-            self.structure_isolated,
-            wp.vec3(*self.lights[k].toward_light),
+            m.topology,
+            m.surface,
+            self._transport(use_bvh),
             self._ray_spaces[k],
-            float(self.max_optical_depth),
-            float(self.offset),
+            self.points,
+            self.attenuation,
             self.surface_nodes[k] if stage == optics.SURFACE_RAYS else self._all_nodes,
         ]
+
+    def _transport(self, use_bvh: bool | None = None) -> optics.Transport:
+        """The settings the ray kernels take (kernels/optics/rays.py Transport)."""
+        settings = optics.Transport()
+        settings.bvh = self.bvh.id if self.bvh is not None else 0
+        settings.use_bvh = int(self.bvh is not None if use_bvh is None else use_bvh and self.bvh is not None)
+        settings.inter_shadowing = int(self.inter_shadowing)
+        settings.self_shadowing = int(self.self_shadowing)
+        settings.offset = float(self.offset)
+        settings.max_optical_depth = float(self.max_optical_depth)
+        settings.structure_lower = self.structure_lower
+        settings.structure_upper = self.structure_upper
+        settings.structure_isolated = self.structure_isolated
+        return settings
 
     def march_outputs(self, k: int) -> list:
         """The outputs of march_optical_depth for light k."""
@@ -478,29 +470,10 @@ class LightTransport:
         solution; the system is triangular along the ray for lattice-aligned light, so it is
         exact after as many sweeps as the longest upstream chain)."""
         m = self.model
-        use_bvh = self.bvh is not None
         wp.launch(
             optics.upstream_system,
             dim=m.node_count,
-            inputs=[
-                self.points,
-                m.hexes,
-                m.face_neighbors,
-                m.node_element_offsets,
-                m.node_elements,
-                m.node_element_corner,
-                self.attenuation,
-                self.bvh.id if use_bvh else 0,
-                int(use_bvh),
-                m.boundary_triangles,
-                m.triangle_structure,
-                m.structure_of_node,
-                int(self.inter_shadowing),
-                int(self.self_shadowing),
-                wp.vec3(*self.lights[k].toward_light),
-                self._ray_spaces[k],
-                float(self.offset),
-            ],
+            inputs=[m.topology, m.surface, self._transport(), self._ray_spaces[k], self.points, self.attenuation],
             outputs=[self.upstream, self.coefficient, self.source],
             device=m.device,
         )

@@ -5,9 +5,9 @@ time step solves for the minimum of the total potential with the constrained com
 
 The method is a truncated Newton-Krylov minimizer:
 
-- gradient and stiffness from the element kernels (``kernels/hex8.py``), stiffness assembled into
+- gradient and stiffness from the element kernels (``kernels/mechanics/hex8.py``), stiffness assembled into
   3x3 blocks on a fixed pattern (stored slot-major, lcewarp/topology.py);
-- the Newton system solved by block-Jacobi PCG (``kernels/linalg.py``) with an inexact-Newton
+- the Newton system solved by block-Jacobi PCG (``kernels/mechanics/linalg.py``) with an inexact-Newton
   forcing term; a direction of non-positive curvature (the Hessian can be indefinite under strong
   activation) stops PCG and the iterate so far, or the preconditioned gradient, is used;
 - a backtracking line search on the energy that rejects any trial with an inverted element
@@ -185,7 +185,7 @@ class EquilibriumSolver:
         if with_grad:
             grad.zero_()
         self.invalid.zero_()
-        args = [m.rest_positions, positions, m.hexes, m.director, trans_fraction, self.material_params, with_grad]
+        args = [m.rest_positions, m.hexes, m.director, positions, trans_fraction, self.material_params, with_grad]
         outputs = [self.element_energy, grad, self.invalid]
 
         if wp.get_device(m.device).is_cuda or m.element_count < THREADED_GRADIENT_ELEMENTS:
@@ -205,12 +205,13 @@ class EquilibriumSolver:
             wp.launch(
                 hex8.external_load,
                 dim=m.node_count,
-                inputs=[m.rest_positions, positions, m.external_force, self.node_energy, grad, with_grad],
+                inputs=[m.rest_positions, m.external_force, positions, with_grad],
+                outputs=[self.node_energy, grad],
                 device=m.device,
             )
             energy += wp.utils.array_sum(self.node_energy)
         if with_grad:
-            wp.launch(linalg.project_free, dim=m.node_count, inputs=[grad, m.fixed], device=m.device)
+            wp.launch(linalg.project_free, dim=m.node_count, inputs=[m.fixed], outputs=[grad], device=m.device)
         valid = int(self.invalid.numpy()[0]) == 0 and math.isfinite(energy)
         return energy, valid
 
@@ -222,7 +223,7 @@ class EquilibriumSolver:
         launch_rows(
             hex8.gauss_point_terms,
             m.element_count * 8,
-            [m.rest_positions, positions, m.hexes, trans_fraction, self.material_params],
+            [m.rest_positions, m.hexes, positions, trans_fraction, self.material_params],
             [self.gauss_terms],
             m.device,
             min_rows=2048,
@@ -232,7 +233,7 @@ class EquilibriumSolver:
             wp.launch(
                 hex8.element_stiffness,
                 dim=m.element_count * 36,
-                inputs=[m.director, self.material_params, self.gauss_terms, m.element_blocks],
+                inputs=[m.director, m.element_blocks, self.material_params, self.gauss_terms],
                 outputs=[self.values],
                 device=m.device,
             )
@@ -244,7 +245,7 @@ class EquilibriumSolver:
         launch_element_groups(
             stiffness_cpu.element_stiffness_per_element,
             m.element_groups,
-            [m.director, self.material_params, self.gauss_terms, m.element_blocks],
+            [m.director, m.element_blocks, self.material_params, self.gauss_terms],
             [self.values],
             m.device,
             64,
@@ -286,7 +287,7 @@ class EquilibriumSolver:
         wp.launch(
             hex8.element_min_jacobian,
             dim=m.element_count,
-            inputs=[m.rest_positions, positions, m.hexes],
+            inputs=[m.rest_positions, m.hexes, positions],
             outputs=[self.min_jacobian_per_element],
             device=m.device,
         )
@@ -513,7 +514,7 @@ class EquilibriumSolver:
             self.assemble_hessian(x, tf)
             wp.launch(linalg.negate_to, dim=m.node_count, inputs=[self.gradient], outputs=[self.rhs], device=m.device)
             forcing = self._forcing(report.residuals, forcing, tolerance)
-            for regularization in range(opt.max_regularizations + 1):
+            for _regularization in range(opt.max_regularizations + 1):
                 its, negative = self.solve_linear(self.rhs, forcing)
                 report.cg_iterations += its
                 report.negative_curvature += int(negative)

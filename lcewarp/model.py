@@ -12,6 +12,7 @@ import warp as wp
 
 from lcewarp.device import init_warp, resolve_device
 from lcewarp.geometry.voxel import HexMesh
+from lcewarp.kernels.common import BoundarySurface, HexTopology
 from lcewarp.material import Material
 from lcewarp.topology import block_sparsity, boundary_triangles, element_colors, face_neighbors, node_elements
 
@@ -67,6 +68,18 @@ class Model:
             self.triangle_element = wp.array(triangle_element, dtype=wp.int32)
             self.triangle_structure = wp.array(mesh.structure_of_element[triangle_element], dtype=wp.int32)
             self.structure_of_node = wp.array(mesh.structure_of_node, dtype=wp.int32)
+            # The same tables as the ray kernels take them (kernels/common.py).
+            self.topology = HexTopology()
+            self.topology.hexes = self.hexes
+            self.topology.face_neighbors = self.face_neighbors
+            self.topology.node_element_offsets = self.node_element_offsets
+            self.topology.node_elements = self.node_elements
+            self.topology.node_element_corner = self.node_element_corner
+            self.surface = BoundarySurface()
+            self.surface.triangles = self.boundary_triangles
+            self.surface.triangle_element = self.triangle_element
+            self.surface.triangle_structure = self.triangle_structure
+            self.surface.node_structure = self.structure_of_node
             self.elements = wp.array(np.arange(mesh.element_count, dtype=np.int32))  # for kernels over an element list
             # CPU only: element groups without shared nodes, whose launches threads can run at once.
             self.element_groups = (

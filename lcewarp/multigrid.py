@@ -4,7 +4,7 @@ Voxel meshes nest: merging 2x2x2 cells gives a coarse voxel mesh of the same str
 cell exists where any of its fine cells does). Levels are tied by trilinear interpolation P from
 coarse to fine nodes; each coarse operator is the Galerkin product P^T A P of the next finer one.
 Their sparsity is that of the coarse voxel mesh; their values are computed on the device
-(kernels/linalg.py galerkin_rows) and recomputed after every stiffness assembly
+(kernels/mechanics/multigrid.py galerkin_rows) and recomputed after every stiffness assembly
 (:meth:`refresh`), since
 a coarse operator that lags the fine one (activation stiffens and softens the body) over-corrects
 and makes the V-cycle indefinite. The coarsest level's dense inverses and the smoothers'
@@ -28,7 +28,7 @@ import warp as wp
 
 from lcewarp.device import launch_rows
 from lcewarp.geometry.voxel import HEX_CORNERS, StructureCells, build_hex_mesh
-from lcewarp.kernels.mechanics import coarsening, linalg
+from lcewarp.kernels.mechanics import coarsening, linalg, multigrid
 from lcewarp.topology import stored_blocks
 
 
@@ -156,7 +156,7 @@ class Level:
     inverse: object = None  # block-Jacobi inverse (k > 0)
     parents: object = None  # prolongation from the next coarser level to this one
     weights: object = None
-    restriction: tuple = ()  # P^T by coarse node: (offsets, fine node, weight), see linalg.restrict
+    restriction: tuple = ()  # P^T by coarse node: (offsets, fine node, weight), see multigrid.restrict
     rhs: object = None  # restricted right-hand side (k > 0)
     r: object = None  # residual after pre-smoothing (kept apart from rhs: post-smoothing needs both)
     e: object = None
@@ -176,17 +176,17 @@ class MultigridPreconditioner:
     peers' post, Newton from rest, PCG iterations of the plain / locking-free element: 2/2 -> 78 / 84,
     3/3 -> 59 / 65, 3/6 -> 48 / 56, 4/4 -> 53 / 59; on the CPU all take 0.95-1.15 s, and on a
     large array the fewest fine-level products (3/6) win);
-    max_coarse_nodes: coarsen until every structure has at most this many nodes (its dense inverse then costs (3 n)^2 per application). Coarse operators are Galerkin
-    products P^T A P of the fine stiffness, refreshed by the solver after each assembly
-    (rediscretizing the mean-dilatation element on coarse cells gives a softer operator whose
-    correction overshoots).
+    max_coarse_nodes: coarsen until every structure has at most this many nodes (its dense inverse
+    then costs (3 n)^2 per application). Coarse operators are Galerkin products P^T A P of the fine
+    stiffness, refreshed by the solver after each assembly (rediscretizing the mean-dilatation
+    element on coarse cells gives a softer operator whose correction overshoots).
     galerkin: how the first coarse operator is formed. "blocks": P^T A P from the stored fine
-    blocks (kernels/linalg.py galerkin_rows: a thread per coarse row gathers the fine blocks it
-    receives; until session 6 every fine block was scattered into up to 64 coarse blocks with
-    atomic adds, which is what the measurements below compare). "elements": from the fine
-    elements' Gauss point terms, a coarse cell at a time (kernels/coarsening.py coarse_cell_stiffness: the same operator to round-off, as
-    much arithmetic as the fine element stiffness, 8x the block route's, but 1/40 of its atomic
-    adds; H100, 100 posts: the whole assembly 27 ms, 39 ms with blocks on the faster H200).
+    blocks (kernels/mechanics/multigrid.py galerkin_rows: a thread per coarse row gathers the fine
+    blocks it receives; the block-route timing below is of a scatter of every fine block into up to
+    64 coarse blocks with atomic adds). "elements": from the fine elements' Gauss point terms, a
+    coarse cell at a time (kernels/mechanics/coarsening.py coarse_cell_stiffness: the same operator
+    to round-off, as much arithmetic as the fine element stiffness, 8x the block route's, but 1/40
+    of its atomic adds; H100, 100 posts: the whole assembly 27 ms, 39 ms with blocks on the faster H200).
     "auto": elements on CUDA, where the atomics bound the block route, blocks on the CPU, where
     atomics are plain adds. Deeper levels always use the blocks of the level above.
     """
@@ -273,10 +273,10 @@ class MultigridPreconditioner:
                     dim=cm.element_count * 36,
                     inputs=[
                         m.director,
-                        solver.material_params,
-                        solver.gauss_terms,
                         m.hexes,
                         m.fixed,
+                        solver.material_params,
+                        solver.gauss_terms,
                         lv.children,
                         cm.hexes,
                         cm.fixed,
@@ -289,7 +289,7 @@ class MultigridPreconditioner:
                 values = self.solver.values if k == 1 else fine.values
                 # A coarse row is ~20x a fine row's work: worth a thread from 64 rows on.
                 launch_rows(
-                    linalg.galerkin_rows,
+                    multigrid.galerkin_rows,
                     lv.model.node_count,
                     [
                         *fine.restriction,
@@ -306,15 +306,15 @@ class MultigridPreconditioner:
                     [lv.values],
                     dev,
                     min_rows=64,
-                    lanes=linalg.galerkin_rows_lanes,
+                    lanes=multigrid.galerkin_rows_lanes,
                 )
                 launch_rows(
-                    linalg.mirror_lower_blocks,
+                    multigrid.mirror_lower_blocks,
                     lv.model.node_count,
                     [lv.row_length, lv.columns, lv.transpose],
                     [lv.values],
                     dev,
-                    lanes=linalg.mirror_lower_blocks_lanes,
+                    lanes=multigrid.mirror_lower_blocks_lanes,
                 )
             wp.launch(
                 linalg.block_jacobi_inverse,
@@ -442,31 +442,31 @@ class MultigridPreconditioner:
         if from_zero:
             steps = degree - 1
             current = e if steps % 2 == 0 else lv.tmp
-            launch_rows(linalg.chebyshev_first, n, [rhs, inv, wp.float64(1.0 / theta)], [lv.d, current], dev)
+            launch_rows(multigrid.chebyshev_first, n, [rhs, inv, wp.float64(1.0 / theta)], [lv.d, current], dev)
         else:
             steps = degree
             current = e if steps % 2 == 0 else lv.tmp
             # a = 0: the stale (finite) direction in lv.d drops out.
             other = lv.tmp if current is e else e
             launch_rows(
-                linalg.chebyshev_step,
+                multigrid.chebyshev_step,
                 n,
                 op + [rhs, inv, wp.float64(0.0), wp.float64(1.0 / theta), current],
                 [lv.d, other],
                 dev,
-                lanes=linalg.chebyshev_step_lanes,
+                lanes=multigrid.chebyshev_step_lanes,
             )
             current, steps = other, steps - 1
         for _ in range(steps):
             other = lv.tmp if current is e else e
             rho_new = 1.0 / (2.0 * sigma - rho)
             launch_rows(
-                linalg.chebyshev_step,
+                multigrid.chebyshev_step,
                 n,
                 op + [rhs, inv, wp.float64(rho_new * rho), wp.float64(2.0 * rho_new / delta), current],
                 [lv.d, other],
                 dev,
-                lanes=linalg.chebyshev_step_lanes,
+                lanes=multigrid.chebyshev_step_lanes,
             )
             current, rho = other, rho_new
         assert current is e
@@ -478,30 +478,30 @@ class MultigridPreconditioner:
         if k == len(self.levels) - 1:
             # A row costs 3 x 3 n_s products (~25x a fine row's): worth a thread from 1,024 rows on.
             launch_rows(
-                linalg.dense_block_solve,
+                multigrid.dense_block_solve,
                 n,
                 [rhs, self.dense_inverse, self.dense_start, self.dense_count, m.structure_of_node],
                 [e],
                 dev,
                 min_rows=1024,
-                lanes=linalg.dense_block_solve_lanes,
+                lanes=multigrid.dense_block_solve_lanes,
             )
             return
         self._smooth(k, rhs, e, from_zero=True)
         launch_rows(
-            linalg.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev, lanes=linalg.residual_free_lanes
+            multigrid.residual_free, n, self._operator(k) + [rhs, e], [lv.r], dev, lanes=multigrid.residual_free_lanes
         )
         coarse = self.levels[k + 1]
         launch_rows(
-            linalg.restrict,
+            multigrid.restrict,
             coarse.model.node_count,
             [*lv.restriction, lv.r, coarse.model.fixed],
             [coarse.rhs],
             dev,
-            lanes=linalg.restrict_lanes,
+            lanes=multigrid.restrict_lanes,
         )
         self._vcycle(k + 1, coarse.rhs, coarse.e)
         # The post-smoothing starts from e + P e_coarse, in lv.tmp when its degree is odd (see _smooth).
         start = lv.tmp if self._sweeps(k) % 2 == 1 else e
-        launch_rows(linalg.prolong_add, n, [coarse.e, lv.parents, lv.weights, m.fixed, e], [start], dev)
+        launch_rows(multigrid.prolong_add, n, [coarse.e, lv.parents, lv.weights, m.fixed, e], [start], dev)
         self._smooth(k, rhs, e, from_zero=False)

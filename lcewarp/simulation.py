@@ -34,8 +34,7 @@ import warp as wp
 
 from lcewarp.chemistry import Isomerization
 from lcewarp.effects import order_parameter, temperature_at
-from lcewarp.kernels.chemistry.isomerization import average_fields, split_error_estimate
-from lcewarp.kernels.mechanics.linalg import extrapolate_to
+from lcewarp.kernels.simulation import average_fields, extrapolate_to, split_error_estimate
 from lcewarp.light import LightTransport
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.scene import MaterialSection, SimulationSection

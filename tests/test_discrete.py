@@ -1,4 +1,4 @@
-"""Model 3, the discrete array model (lcewarp/reduced/discrete.py, kernels/discrete.py): the force of
+"""Model 3, the discrete array model (lcewarp/reduced/discrete.py, kernels/reduced/discrete.py): the force of
 an isolated post against an independent area integral, full shadows, exact mirror symmetry, the
 time integrators' orders, the activation kinetics and the output contract."""
 
@@ -132,9 +132,9 @@ def test_rk4_converges_at_fourth_order_on_a_smooth_coupled_case():
     # The back post is partly in the front post's shadow; both shadow edges stay inside its
     # activated width, so the forces are smooth in the positions.
     lights = [DirectionalLight((1.0, 0.0, -0.05), 115.0)]
-    run = lambda dt: (lambda m: (m.advance(8.0), m.tip_xy())[1])(
+    run = lambda dt: (lambda m: (m.advance(8.0), m.tip_xy())[1])(  # noqa: E731
         model([[0.0, 0.0], [60.0, 8.0]], lights, response_time=4.0, dt_max=dt)
-    )  # noqa: E731
+    )
     reference = run(4.0 / 64)
     assert abs(reference[1, 1]) > 1.0  # the shadow drives the back post sideways
     errors = [np.abs(run(dt) - reference).max() for dt in (2.0, 1.0, 0.5)]

@@ -12,7 +12,7 @@ import warp as wp
 from mechanics_helpers import body_force_load, post_model, solve, tip_displacement, top_face_load, with_rest_positions
 
 from lcewarp.geometry import StructureCells, build_hex_mesh, post_structure
-from lcewarp.kernels.mechanics import linalg
+from lcewarp.kernels.mechanics import linalg, multigrid
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumError, EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
@@ -334,7 +334,7 @@ def test_cpu_and_cuda_agree():
 @pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs CUDA")
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
-    """On CUDA small meshes take a block row per warp (kernels/linalg.py ROW_LANES, up to
+    """On CUDA small meshes take a block row per warp (kernels/mechanics/linalg.py ROW_LANES, up to
     lcewarp.device.LANES_MAX_ROWS rows): every "_lanes"
     kernel gives its thread-per-row twin's rows to round-off, on every multigrid level of a bent,
     activated post (rows with constraints, coarse Galerkin rows and their products, the coarsest
@@ -380,23 +380,23 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
         op = mg._operator(k)
         e = vec(n)
         both(linalg.bsr_mv_free, linalg.bsr_mv_free_lanes, n, op[:3] + [e, op[3], op[4]], [vec(n)])
-        both(linalg.residual_free, linalg.residual_free_lanes, n, op + [vec(n), e], [vec(n)])
+        both(multigrid.residual_free, multigrid.residual_free_lanes, n, op + [vec(n), e], [vec(n)])
         both(
-            linalg.chebyshev_step,
-            linalg.chebyshev_step_lanes,
+            multigrid.chebyshev_step,
+            multigrid.chebyshev_step_lanes,
             n,
             op + [vec(n), mg._inverse(k), wp.float64(0.3), wp.float64(0.7), e],
             [vec(n), vec(n)],
         )
         coarse = mg.levels[k + 1]
         cn = coarse.model.node_count
-        both(linalg.restrict, linalg.restrict_lanes, cn, [*lv.restriction, vec(n), coarse.model.fixed], [vec(cn)])
+        both(multigrid.restrict, multigrid.restrict_lanes, cn, [*lv.restriction, vec(n), coarse.model.fixed], [vec(cn)])
     for k in range(2, len(mg.levels)):  # the coarse operators from the blocks of the level above
         fine, lv = mg.levels[k - 1], mg.levels[k]
         n = lv.model.node_count
         both(
-            linalg.galerkin_rows,
-            linalg.galerkin_rows_lanes,
+            multigrid.galerkin_rows,
+            multigrid.galerkin_rows_lanes,
             n,
             [
                 *fine.restriction,
@@ -414,16 +414,16 @@ def test_lane_kernels_equal_the_thread_per_row_kernels(precision):
             rtol=1e-12 if precision == "float64" else 2e-5,
         )  # float32 blocks summed in another order
         both(
-            linalg.mirror_lower_blocks,
-            linalg.mirror_lower_blocks_lanes,
+            multigrid.mirror_lower_blocks,
+            multigrid.mirror_lower_blocks_lanes,
             n,
             [lv.row_length, lv.columns, lv.transpose],
             [wp.clone(lv.values)],
         )
     last = mg.levels[-1].model
     both(
-        linalg.dense_block_solve,
-        linalg.dense_block_solve_lanes,
+        multigrid.dense_block_solve,
+        multigrid.dense_block_solve_lanes,
         last.node_count,
         [vec(last.node_count), mg.dense_inverse, mg.dense_start, mg.dense_count, last.structure_of_node],
         [vec(last.node_count)],
@@ -451,7 +451,7 @@ def test_both_stiffness_kernel_layouts_give_the_same_blocks(device):
             wp.launch(
                 kernel,
                 dim=dim,
-                inputs=first + [m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+                inputs=first + [m.director, m.element_blocks, solver.material_params, solver.gauss_terms],
                 outputs=[values],
                 device=device,
             )
@@ -629,7 +629,7 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     r = rng.standard_normal((N, 3)) * free_f.reshape(N, 3)
     restricted = wp.zeros(Nc, dtype=wp.vec3d, device=device)
     wp.launch(
-        linalg.restrict,
+        multigrid.restrict,
         dim=Nc,
         inputs=[*mg.levels[0].restriction, wp.array(r, dtype=wp.vec3d, device=device), coarse.model.fixed, 0],
         outputs=[restricted],
@@ -639,7 +639,7 @@ def test_multigrid_refresh_gives_the_galerkin_products_of_the_current_stiffness(
     ec = rng.standard_normal((Nc, 3)) * free_c.reshape(Nc, 3)
     prolonged = wp.zeros(N, dtype=wp.vec3d, device=device)
     wp.launch(
-        linalg.prolong_add,
+        multigrid.prolong_add,
         dim=N,
         inputs=[
             wp.array(ec, dtype=wp.vec3d, device=device),

@@ -1,4 +1,4 @@
-"""Per-node trans-to-cis isomerization (SPEC "Isomerization").
+"""Per-node trans-to-cis isomerization (SPEC "Isomerization"), launched by lcewarp/chemistry.py.
 
     dn_t/dt = -Gamma I n_t + (1 - n_t) / tau
 
@@ -30,36 +30,17 @@ def trans_after(
 
 @wp.kernel(enable_backward=False)
 def advance_trans_fraction(
+    # State in:
     trans: wp.array(dtype=wp.float64),
     intensity: wp.array(dtype=wp.float64),
+    # In:
     gamma_per_intensity: wp.float64,
     relaxation_rate: wp.float64,
     dt: wp.float64,
+    # Out:
     out: wp.array(dtype=wp.float64),
 ):
     """out[i] = n_t(t + dt) with the node's intensity (mW/cm^2) held over the step."""
     i = wp.tid()
     rate = gamma_per_intensity * wp.max(intensity[i], ZERO)
     out[i] = wp.clamp(trans_after(trans[i], rate, relaxation_rate, dt), ZERO, ONE)
-
-
-@wp.kernel(enable_backward=False)
-def average_fields(a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    out[i] = wp.float64(0.5) * (a[i] + b[i])
-
-
-@wp.kernel(enable_backward=False)
-def split_error_estimate(
-    trans: wp.array(dtype=wp.float64),
-    intensity_now: wp.array(dtype=wp.float64),
-    intensity_before: wp.array(dtype=wp.float64),
-    gamma_per_intensity: wp.float64,
-    dt: wp.float64,
-    out: wp.array(dtype=wp.float64),
-):
-    """out[0] = max_i dt/2 Gamma n_t |I_now - I_before|: the first-order term a split step drops by
-    holding the intensity of the step's start (an estimate of the local error in n_t)."""
-    i = wp.tid()
-    e = wp.float64(0.5) * dt * gamma_per_intensity * trans[i] * wp.abs(intensity_now[i] - intensity_before[i])
-    wp.atomic_max(out, 0, e)

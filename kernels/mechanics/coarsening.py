@@ -1,4 +1,5 @@
-"""The multigrid's first coarse operator from the fine elements (lcewarp/multigrid.py, galerkin = "elements").
+"""The multigrid's first coarse operator from the fine elements (lcewarp/multigrid.py launches it
+with galerkin = "elements").
 
 Its own module, with no loop unrolled: Warp unrolls constant loops of up to max_unroll (16)
 iterations, and unrolled here the 8 octants x 8 Gauss points x (1 + 9 masked entries) would
@@ -18,15 +19,18 @@ wp.set_module_options({"max_unroll": 1})
 
 @wp.kernel(enable_backward=False)
 def coarse_cell_stiffness(
+    # Model:
     director: wp.array(dtype=wp.vec3d),
-    mat: MaterialParams,
-    terms: wp.array2d(dtype=GaussPointTerms),
     hexes: wp.array2d(dtype=wp.int32),
     fixed: wp.array(dtype=wp.vec3d),
-    cell_children: wp.array2d(dtype=wp.int32),
-    coarse_hexes: wp.array2d(dtype=wp.int32),
+    # In:
+    mat: MaterialParams,
+    terms: wp.array2d(dtype=GaussPointTerms),
+    cell_children: wp.array2d(dtype=wp.int32),  # the coarse level: its cells' fine elements ...
+    coarse_hexes: wp.array2d(dtype=wp.int32),  # ... and its Model's hexes, constraints and block indices
     coarse_fixed: wp.array(dtype=wp.vec3d),
     coarse_element_blocks: wp.array2d(dtype=wp.int32),
+    # Out:
     coarse_values: wp.array(dtype=Any),
 ):
     """The Galerkin operator P^T K P of the fine stiffness on the voxel mesh coarsened 2x2x2,

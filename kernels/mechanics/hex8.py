@@ -1,4 +1,5 @@
-"""Element loops on trilinear hexahedra: energy, forces and stiffness of the LCE model.
+"""Element loops on trilinear hexahedra: energy, forces and stiffness of the LCE model
+(lcewarp/mechanics.py, EquilibriumSolver, launches them).
 
 Total potential of one element e (pJ)::
 
@@ -15,7 +16,8 @@ d I1/d x_a = 2 F G_a, d J/d x_a = cof(F) G_a, d^2 I1 = 2 (G_a . G_b) I,
 d^2 J / d x_a d x_b = -skew(F (G_a x G_b)), d^2 (Q:C)/2 = (G_a . Q G_b) I.
 
 Arrays: ``rest``/``pos`` (N,) vec3d um, ``hexes`` (E, 8) int32, ``director`` (E,) unit vec3d,
-``trans`` (N,) trans fraction n_t (the cis fraction n_c = 1 - n_t drives the coupling), ``fixed`` (N,) vec3d with 1 on constrained components.
+``trans`` (N,) trans fraction n_t (the cis fraction n_c = 1 - n_t drives the coupling), ``fixed``
+(N,) vec3d with 1 on constrained components.
 """
 
 from typing import Any
@@ -84,14 +86,18 @@ def interpolate(values: vec8d, xi: wp.vec3d) -> wp.float64:
 
 @wp.kernel(enable_backward=False)
 def element_energy_gradient(
+    # Model:
     elements: wp.array(dtype=wp.int32),
     rest: wp.array(dtype=wp.vec3d),
-    pos: wp.array(dtype=wp.vec3d),
     hexes: wp.array2d(dtype=wp.int32),
     director: wp.array(dtype=wp.vec3d),
+    # State in:
+    pos: wp.array(dtype=wp.vec3d),
     trans: wp.array(dtype=wp.float64),
+    # In:
     mat: MaterialParams,
     with_gradient: int,
+    # Out:
     energy: wp.array(dtype=wp.float64),
     gradient: wp.array(dtype=wp.vec3d),
     invalid: wp.array(dtype=wp.int32),
@@ -198,12 +204,16 @@ def upper_pair(pair: int) -> wp.vec2i:
 
 @wp.kernel(enable_backward=False)
 def gauss_point_terms(
+    # Model:
     rest: wp.array(dtype=wp.vec3d),
-    pos: wp.array(dtype=wp.vec3d),
     hexes: wp.array2d(dtype=wp.int32),
+    # State in:
+    pos: wp.array(dtype=wp.vec3d),
     trans: wp.array(dtype=wp.float64),
+    # In:
     mat: MaterialParams,
     first: int,
+    # Out:
     terms: wp.array2d(dtype=GaussPointTerms),
 ):
     """terms[e, g]: the kinematics and energy derivatives at Gauss point g of element e, computed
@@ -302,10 +312,13 @@ def add_block_pair(
 
 @wp.kernel(enable_backward=False)
 def element_stiffness(
+    # Model:
     director: wp.array(dtype=wp.vec3d),
+    element_blocks: wp.array2d(dtype=wp.int32),
+    # In:
     mat: MaterialParams,
     terms: wp.array2d(dtype=GaussPointTerms),
-    element_blocks: wp.array2d(dtype=wp.int32),
+    # Out:
     values: wp.array(dtype=Any),
 ):
     """Add the stiffness block d^2 Pi_e / dx_a dx_b (uN/um) of node pair (a, b), a <= b, of element
@@ -343,9 +356,12 @@ overload_block_types(element_stiffness, "values")
 
 @wp.kernel(enable_backward=False)
 def element_min_jacobian(
+    # Model:
     rest: wp.array(dtype=wp.vec3d),
-    pos: wp.array(dtype=wp.vec3d),
     hexes: wp.array2d(dtype=wp.int32),
+    # State in:
+    pos: wp.array(dtype=wp.vec3d),
+    # Out:
     min_jacobian: wp.array(dtype=wp.float64),
 ):
     """Smallest J = det F over the Gauss points and corners of element e (dimensionless)."""
@@ -363,14 +379,18 @@ def element_min_jacobian(
 
 @wp.kernel(enable_backward=False)
 def external_load(
+    # Model:
     rest: wp.array(dtype=wp.vec3d),
-    pos: wp.array(dtype=wp.vec3d),
     force: wp.array(dtype=wp.vec3d),
+    # State in:
+    pos: wp.array(dtype=wp.vec3d),
+    # In:
+    with_gradient: int,
+    # Out:
     energy: wp.array(dtype=wp.float64),
     gradient: wp.array(dtype=wp.vec3d),
-    with_gradient: int,
 ):
-    """Potential of dead nodal loads, -f . (x - X) (pJ), and its gradient -f (uN)."""
+    """Potential of dead nodal loads, -f . (x - X) (pJ), and its gradient -f (uN), added to gradient."""
     i = wp.tid()
     f = force[i]
     energy[i] = -wp.dot(f, pos[i] - rest[i])

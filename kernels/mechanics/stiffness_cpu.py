@@ -1,6 +1,6 @@
 """The element stiffness one element per thread, for the CPU (EquilibriumSolver on device "cpu").
 
-element_stiffness (kernels/hex8.py) runs 36 threads per element, the layout a GPU wants. On the
+element_stiffness (hex8.py) runs 36 threads per element, the layout a GPU wants. On the
 CPU they run one after another and each recomputes, per Gauss point, its two shape gradients and
 their images under F and cof F; here they are computed once per element (8 per Gauss point
 instead of 72), with the factors of the block that depend on one node only, and the Gauss point
@@ -25,11 +25,14 @@ mat88d = wp.types.matrix(shape=(8, 8), dtype=wp.float64)  # row g: a Gauss point
 
 @wp.kernel(enable_backward=False)
 def element_stiffness_per_element(
+    # Model:
     elements: wp.array(dtype=wp.int32),
     director: wp.array(dtype=wp.vec3d),
+    element_blocks: wp.array2d(dtype=wp.int32),
+    # In:
     mat: MaterialParams,
     terms: wp.array2d(dtype=GaussPointTerms),
-    element_blocks: wp.array2d(dtype=wp.int32),
+    # Out:
     values: wp.array(dtype=Any),
 ):
     """Add all 64 stiffness blocks of element e = elements[tid] (uN/um) to the block values, as

@@ -1,4 +1,5 @@
-"""Warp kernels of the discrete array model (SPEC Model 3), float32 throughout.
+"""Warp kernels of the discrete array model (SPEC Model 3), float32 throughout; lcewarp/reduced/
+discrete.py (DiscreteArrayModel) launches them.
 
 Posts are straight cylinders (radius R_k, height h_k, base centre c_k) whose tip is displaced by
 u_k (um, horizontal). Each post is a stack of N disks; disk i (0..N-2: the top disk has weight 0)
@@ -319,7 +320,14 @@ def to_plane(f: wp.vec2, l: wp.vec2) -> wp.vec2:
 
 @wp.kernel(enable_backward=False)
 def disk_forces_photostationary(
-    posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2), out: wp.array3d(dtype=wp.vec2)
+    # Model:
+    posts: Posts,
+    optics: Optics,
+    quad: Quadrature,
+    # State in:
+    tip: wp.array(dtype=wp.vec2),
+    # Out:
+    out: wp.array3d(dtype=wp.vec2),
 ):
     """Weighted force (uN) of disk i of post k from lamp m, with the lit material at its
     photostationary cis fraction n_c = Gamma E / (Gamma E + 1/tau) for the irradiance E reaching it."""
@@ -352,7 +360,14 @@ def disk_forces_photostationary(
 
 @wp.kernel(enable_backward=False)
 def cell_irradiance(
-    posts: Posts, optics: Optics, quad: Quadrature, tip: wp.array(dtype=wp.vec2), out: wp.array4d(dtype=wp.float32)
+    # Model:
+    posts: Posts,
+    optics: Optics,
+    quad: Quadrature,
+    # State in:
+    tip: wp.array(dtype=wp.vec2),
+    # Out:
+    out: wp.array4d(dtype=wp.float32),
 ):
     """Mean irradiance (mW/cm^2) over each Gauss cell of disk i of post k from lamp m."""
     k, i, lamp = wp.tid()
@@ -385,11 +400,14 @@ def cell_irradiance(
 
 @wp.kernel(enable_backward=False)
 def advance_cis(
+    # State in:
     cis: wp.array4d(dtype=wp.float32),
+    # In:
     irradiance: wp.array4d(dtype=wp.float32),
     excitation: wp.float32,
     relaxation: wp.float32,
     dt: wp.float32,
+    # State out:
     out: wp.array4d(dtype=wp.float32),
 ):
     """Exact cis fraction after dt (s) of dn/dt = Gamma E (1 - n) - n / tau, E held over the step."""
@@ -404,7 +422,14 @@ def advance_cis(
 
 @wp.kernel(enable_backward=False)
 def disk_forces_cis(
-    posts: Posts, optics: Optics, quad: Quadrature, cis: wp.array4d(dtype=wp.float32), out: wp.array3d(dtype=wp.vec2)
+    # Model:
+    posts: Posts,
+    optics: Optics,
+    quad: Quadrature,
+    # State in:
+    cis: wp.array4d(dtype=wp.float32),
+    # Out:
+    out: wp.array3d(dtype=wp.vec2),
 ):
     """Weighted force (uN) of disk i of post k from lamp m, from the cis fractions of its cells
     (the G-point Gauss rule over the activated width, each half summed outside-in)."""
@@ -432,11 +457,15 @@ def disk_forces_cis(
 
 @wp.kernel(enable_backward=False)
 def tip_rates(
+    # Model:
     posts: Posts,
-    disk_force: wp.array3d(dtype=wp.vec2),
+    # State in:
     tip: wp.array(dtype=wp.vec2),
+    # In:
+    disk_force: wp.array3d(dtype=wp.vec2),
     response_rate: wp.float32,
     stage: int,
+    # Out:
     rates: wp.array2d(dtype=wp.vec2),
     force: wp.array(dtype=wp.vec2),
 ):
@@ -455,12 +484,15 @@ def tip_rates(
 
 @wp.kernel(enable_backward=False)
 def rk_combine(
+    # State in:
     tip: wp.array(dtype=wp.vec2),
+    # In:
     rates: wp.array2d(dtype=wp.vec2),
     coefficients: wp.array2d(dtype=wp.float32),
     row: int,
     count: int,
     dt: wp.float32,
+    # Out:
     out: wp.array(dtype=wp.vec2),
 ):
     """out = tip + dt sum_{j < count} coefficients[row, j] rates[j] (a Runge-Kutta stage or update)."""
@@ -473,7 +505,9 @@ def rk_combine(
 
 @wp.kernel(enable_backward=False)
 def rk_error(
+    # State in:
     tip: wp.array(dtype=wp.vec2),
+    # In:
     tip_new: wp.array(dtype=wp.vec2),
     rates: wp.array2d(dtype=wp.vec2),
     coefficients: wp.array2d(dtype=wp.float32),
@@ -482,6 +516,7 @@ def rk_error(
     dt: wp.float32,
     rtol: wp.float32,
     atol: wp.float32,
+    # Out:
     err: wp.array(dtype=wp.float32),
 ):
     """Largest scaled local error |dt sum e_j rates_j| / (atol + rtol |u|) of the embedded pair."""

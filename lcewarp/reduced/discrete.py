@@ -1,4 +1,4 @@
-"""Model 3: the discrete array model (SPEC), Warp kernels over posts and disks (kernels/discrete.py).
+"""Model 3: the discrete array model (SPEC), Warp kernels over posts and disks (kernels/reduced/discrete.py).
 
 Each post is a cylinder of diameter a = size (square and polygon posts are modelled as cylinders of
 that diameter) and height h, a stack of N disks, straight and tilted: the tip is displaced by
@@ -102,7 +102,7 @@ RK4_STABILITY = 2.78  # |1 + z + z^2/2 + z^3/6 + z^4/24| < 1 on the negative rea
 
 
 def gauss_tables(cells: int, piece_order: int = 8):
-    """(piece_x, piece_w, cell_x, cell_w, cell_edge) float32 on [-1, 1] (see kernels/discrete.py):
+    """(piece_x, piece_w, cell_x, cell_w, cell_edge) float32 on [-1, 1] (see kernels/reduced/discrete.py):
     exactly symmetric Gauss-Legendre rules (nodes negated, weights equal, cell_edge[cells/2] = 0)
     so that mirrored layouts give bitwise mirrored forces."""
     x, w = np.polynomial.legendre.leggauss(cells)
@@ -282,9 +282,10 @@ class DiscreteModel:
         inner = radius - delta_non
         thetas = np.degrees(np.arccos(np.clip(np.abs(posts.directors[:, 2]), 0.0, 1.0)))
         p_default, k_default = beam_defaults(posts.sizes, posts.heights, thetas, material)
-        per_post = lambda v, default: (
-            default if v is None else np.broadcast_to(np.asarray(v, dtype=np.float64), (P,)).copy()
-        )  # noqa: E731
+
+        def per_post(v, default):
+            return default if v is None else np.broadcast_to(np.asarray(v, dtype=np.float64), (P,)).copy()
+
         self.p_light, self.k_x, self.k_y = (
             per_post(p_light, p_default),
             per_post(k_x, k_default),
@@ -424,7 +425,7 @@ class DiscreteModel:
         wp.launch(
             kd.tip_rates,
             dim=len(self.posts),
-            inputs=[self.posts_struct, self.disk_force, tip, self.response_rate, stage],
+            inputs=[self.posts_struct, tip, self.disk_force, self.response_rate, stage],
             outputs=[self.rates, self.force],
             device=self.device,
         )
@@ -593,7 +594,7 @@ class DiscreteModel:
             self.wp.launch(
                 self.kd.tip_rates,
                 dim=len(self.posts),
-                inputs=[self.posts_struct, self.disk_force, self.tip, self.response_rate, 0],
+                inputs=[self.posts_struct, self.tip, self.disk_force, self.response_rate, 0],
                 outputs=[self.rates, self.force],
                 device=self.device,
             )
