@@ -23,7 +23,8 @@ import lcewarp.device as lcewarp_device
 from lcewarp import multigrid
 from lcewarp.device import cpu_chunks, device_description, init_warp, launch_rows, resolve_device
 from lcewarp.geometry import build_hex_mesh, post_structure
-from lcewarp.kernels import hex8, optics
+from lcewarp.kernels import optics
+from lcewarp.kernels.mechanics import hex8
 from lcewarp.light import BOUNDS_CHUNK, MIN_RAYS_PER_THREAD, DirectionalLight, LightTransport, lamp_pair
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumSolver, SolverOptions

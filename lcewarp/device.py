@@ -11,7 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from lcewarp.kernels.linalg import ROW_LANES
+from lcewarp.kernels.mechanics.linalg import ROW_LANES
 
 _initialized = False
 _no_cuda_driver = False  # Warp found no CUDA driver at start-up (reported by cuda_driver_note)
@@ -239,11 +239,11 @@ def launch_element_groups(kernel, groups: list, inputs: list, outputs: list, dev
 # Rows per CPU thread below which launch_rows stays on one thread (a threaded launch costs ~0.1 ms more).
 MIN_ROWS_PER_THREAD = 16384
 
-# On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/linalg.py ROW_LANES) runs a row
+# On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/mechanics/linalg.py ROW_LANES) runs a row
 # per warp: on small meshes a thread per row leaves most of the GPU idle and each kernel waits on a
 # thread's chain of 27 dependent block loads; on large ones the thread-per-row kernels read the
 # slot-major blocks coalesced, near the copy bandwidth. Measured on an H100, warm multigrid solves
-# of bench_mechanics.py --lanes-max-rows (benchmarks/results/gpu-2026-12-14-session11.txt), ms with
+# of bench_mechanics.py --lanes-max-rows (benchmarks/results, the H100 run of 2026-12-14), ms with
 # the lanes off / on up to 131,072 rows / on everywhere: 1 post (6,171 rows) 31.5 / 12.6 / 17.7,
 # 4 posts 38.6 / 21.0 / 21.9, 16 posts (99k rows) 56.0 / 57.4 / 57.7, 36 posts 90.6 / 85.7 / 120,
 # 100 posts 197 / 219 / 328: they win up to ~30k rows (36 posts' first coarse level) and lose from

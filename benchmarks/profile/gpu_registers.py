@@ -72,7 +72,7 @@ def instantiate_overloads() -> None:
         wp.launch(
             hex8.element_stiffness,
             dim=m.element_count * 36,
-            inputs=[m.director, solver.material_params, solver.gauss_terms, m.element_blocks],
+            inputs=[m.director, m.element_blocks, solver.material_params, solver.gauss_terms],
             outputs=[solver.values],
             device="cpu",
         )
