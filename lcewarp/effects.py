@@ -179,6 +179,16 @@ def _plan_switches(plan: EffectPlan, scene, any_on: bool) -> None:
     plan.set(
         "temperature_dependence", arr, "material.tau = 'arrhenius'" if arr else f"tau fixed at {scene.material.tau} s"
     )
+    material = scene.material
+    start = temperature_at(scene.simulation.temperature_schedule, scene.simulation.temperature, 0.0)
+    softened = material.softening > 0 and start != 60.0
+    if softened:
+        mu = material.mu * math.exp(-material.softening * (start - 60.0))
+        alpha = "alpha follows it" if material.nematic_coupling == "with_modulus" else "alpha fixed at its 60 C value"
+        why = f"mu({start:g} C) = {mu:.3g} MPa (material.softening = {material.softening:g} /degC), {alpha}"
+    else:
+        why = "material.softening = 0" if material.softening == 0 else "the stage is at 60 C, the reference"
+    plan.set("softening", softened, why)
     schedule = scene.simulation.temperature_schedule
     varies = bool(schedule) and len({T for _, T in schedule} | {scene.simulation.temperature}) > 1
     if e.thermal_actuation == "auto":

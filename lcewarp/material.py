@@ -41,8 +41,16 @@ class Material:
     Photochemistry: beer_length l_B, um (5): attenuation length of fresh (all-trans) material;
     tau: cis-to-trans thermal relaxation time, s (120, the FE study's calibration), or
     "arrhenius": tau(T) = tau_reference * exp(Ea/R (1/T - 1/T_60C)) with Ea fitted to the measured
-    cis half-lives (see :func:`arrhenius_activation_energy`); tau_reference: tau at 60 C, s (120); gamma: Gamma, s^2/kg (1e-5), the
-    excitation rate per W/m^2 (Gamma I is in 1/s).
+    cis half-lives (see :func:`arrhenius_activation_energy`); tau_reference: tau at 60 C, s (120);
+    gamma: Gamma, s^2/kg (1e-5), the excitation rate per W/m^2 (Gamma I is in 1/s).
+
+    Temperature (an assumption of lcewarp; the study states that a hotter stage softens the
+    elastomer but gives no law): softening, 1/degC (0): mu(T) = mu exp(-softening (T - 60 C)),
+    kappa unchanged; nematic_coupling: "with_modulus" (alpha = alpha_ratio mu(T): the coupling is a
+    spontaneous strain times the modulus, as in the neoclassical theory of nematic rubbers, so
+    softening changes no free actuation strain and, the post being one material, no bending) or
+    "fixed" (alpha stays alpha_ratio mu(60 C): the actuation strain grows as mu(60 C) / mu(T)).
+    :meth:`at_temperature` gives the material at a stage temperature.
     """
 
     kappa: float = 28.0
@@ -56,6 +64,8 @@ class Material:
     tau: float | str = 120.0
     tau_reference: float = 120.0
     gamma: float = 1.0e-5
+    softening: float = 0.0
+    nematic_coupling: str = "with_modulus"
 
     def __post_init__(self):
         checks = {
@@ -82,6 +92,12 @@ class Material:
             raise ValueError(
                 f"material.tau = {self.tau!r} s must be > 0 (use math.inf for no relaxation) or 'arrhenius'"
             )
+        if not (math.isfinite(self.softening) and self.softening >= 0):
+            raise ValueError(f"material.softening = {self.softening!r} 1/degC must be >= 0 and finite")
+        if self.nematic_coupling not in ("with_modulus", "fixed"):
+            raise ValueError(
+                f"material.nematic_coupling must be 'with_modulus' or 'fixed', got {self.nematic_coupling!r}"
+            )
         if self.volumetric not in VOLUMETRIC_LAWS:
             raise ValueError(f"material.volumetric must be one of {sorted(VOLUMETRIC_LAWS)}, got {self.volumetric!r}")
 
@@ -107,8 +123,22 @@ class Material:
     @classmethod
     def from_section(cls, section) -> Material:
         """The material of a scene's [material] section (:class:`lcewarp.scene.MaterialSection`)."""
-        names = ("kappa", "mu", "Im", "alpha_ratio", "beta", "beer_length", "tau", "tau_reference")
-        return cls(**{name: getattr(section, name) for name in names})
+        names = ("kappa", "mu", "Im", "alpha_ratio", "beta", "beer_length", "tau", "tau_reference", "softening")
+        return cls(nematic_coupling=section.nematic_coupling, **{name: getattr(section, name) for name in names})
+
+    def shear_modulus(self, temperature: float = REFERENCE_TEMPERATURE) -> float:
+        """mu(T), MPa, at a stage temperature (degC)."""
+        return self.mu * math.exp(-self.softening * (temperature - REFERENCE_TEMPERATURE))
+
+    def at_temperature(self, temperature: float) -> Material:
+        """This material at a stage temperature (degC): mu softened, alpha as nematic_coupling says,
+        everything else (and the temperature dependence of tau, which relaxation_time applies) as is.
+        The result carries softening = 0, so it is not softened twice."""
+        from dataclasses import replace
+
+        mu = self.shear_modulus(temperature)
+        ratio = self.alpha_ratio if self.nematic_coupling == "with_modulus" else self.alpha_ratio * self.mu / mu
+        return replace(self, mu=mu, alpha_ratio=ratio, softening=0.0)
 
     def relaxation_time(self, temperature: float = REFERENCE_TEMPERATURE) -> float:
         """Cis-to-trans relaxation time tau (s) at ``temperature`` (degC)."""

@@ -117,6 +117,11 @@ class MaterialSection(_Section):
     beer_length: Positive = 5.0  # um
     tau: Annotated[float, Strict(), Field(gt=0)] | Literal["arrhenius"] = 120.0  # s
     tau_reference: Positive = 120.0  # s, tau at 60 C for tau = "arrhenius"
+    # the stage temperature softens the elastomer: mu(T) = mu exp(-softening (T - 60 C)), 1/degC
+    softening: Annotated[float, Strict(), Field(ge=0, le=0.1, allow_inf_nan=False)] = 0.0
+    # how alpha follows the softening: "with_modulus" (alpha = alpha_ratio mu(T), the same actuation
+    # strain at every temperature) or "fixed" (alpha = alpha_ratio mu(60 C): the strain grows as 1/mu(T))
+    nematic_coupling: Literal["with_modulus", "fixed"] = "with_modulus"
 
     @field_validator("Im", "tau")
     @classmethod

@@ -39,6 +39,7 @@ UNITS = {
     "simulation.dt": "s",
     "simulation.temperature": "degC",
     "simulation.voxel": "um",
+    "material.softening": "1/degC",
     "simulation.temperature_schedule": "[s, degC]",
     "material.kappa": "MPa",
     "material.mu": "MPa",

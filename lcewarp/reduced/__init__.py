@@ -168,12 +168,12 @@ class ReducedEngine:
 def build_reduced(scene, device: str | None = None) -> ReducedEngine:
     """The engine of a scene with simulation.model = "analytic" or "discrete" (device: the
     resolved Warp device of the discrete model; the analytic model runs in numpy)."""
+    from lcewarp.engine import stage_material
     from lcewarp.light import scene_lights
-    from lcewarp.material import Material
     from lcewarp.scene import SceneError
 
     model = scene.simulation.model
-    posts, lights, material = scene_posts(scene), scene_lights(scene), Material.from_section(scene.material)
+    posts, lights, material = scene_posts(scene), scene_lights(scene), stage_material(scene)
     if model == "analytic":
         from lcewarp.reduced.analytic import AnalyticEngine
 

@@ -289,7 +289,7 @@ class AnalyticEngine:
         self.depth = float(r.penetration_depth or scene.material.beer_length)
         self.excitation = material.excitation_per_intensity
         self.tau = material_tau(scene, material)
-        self.alpha_ratio, self.beta = scene.material.alpha_ratio, scene.material.beta
+        self.alpha_ratio, self.beta = material.alpha_ratio, material.beta
         d = posts.directors
         self.theta = np.degrees(np.arccos(np.clip(d[:, 2], -1.0, 1.0)))
         horizontal = np.linalg.norm(d[:, :2], axis=1)
