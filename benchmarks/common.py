@@ -22,6 +22,7 @@ import lcewarp
 import lcewarp.device as lcewarp_device
 from lcewarp import multigrid
 from lcewarp.device import cpu_chunks, device_description, init_warp, launch_rows, resolve_device
+from lcewarp.engine import build
 from lcewarp.geometry import build_hex_mesh, post_structure
 from lcewarp.kernels import optics
 from lcewarp.kernels.mechanics import hex8
@@ -32,7 +33,6 @@ from lcewarp.model import Model
 from lcewarp.multigrid import MultigridPreconditioner
 from lcewarp.reduced import PostArray
 from lcewarp.reduced.discrete import DiscreteModel
-from lcewarp.engine import build
 from lcewarp.scene import SimulationSection, load_scene
 from lcewarp.state import State
 

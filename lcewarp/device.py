@@ -242,12 +242,12 @@ MIN_ROWS_PER_THREAD = 16384
 # On CUDA, up to this many rows a kernel with a "_lanes" twin (kernels/mechanics/linalg.py ROW_LANES) runs a row
 # per warp: on small meshes a thread per row leaves most of the GPU idle and each kernel waits on a
 # thread's chain of 27 dependent block loads; on large ones the thread-per-row kernels read the
-# slot-major blocks coalesced, near the copy bandwidth. Measured on an H100, warm multigrid solves
-# of bench_mechanics.py --lanes-max-rows (benchmarks/results, the H100 run of 2026-12-14), ms with
+# slot-major blocks coalesced, near the copy bandwidth. Measured on an H100 (2026-12-14, warm
+# multigrid solves, python -m benchmarks.run -f mechanics/spmv; benchmarks/results), ms with
 # the lanes off / on up to 131,072 rows / on everywhere: 1 post (6,171 rows) 31.5 / 12.6 / 17.7,
 # 4 posts 38.6 / 21.0 / 21.9, 16 posts (99k rows) 56.0 / 57.4 / 57.7, 36 posts 90.6 / 85.7 / 120,
 # 100 posts 197 / 219 / 328: they win up to ~30k rows (36 posts' first coarse level) and lose from
-# ~80k (100 posts' first coarse level). 0 turns them off (profile_newton.py --no-lanes).
+# ~80k (100 posts' first coarse level). 0 turns them off (benchmarks.profile.newton --no-lanes).
 LANES_MAX_ROWS = 32768
 
 

@@ -271,7 +271,7 @@ def _plan_self_shadowing(plan: EffectPlan, e, convex, tilts, directions, any_on:
 
 
 # Thermal order: Haller's law S(T) = (1 - T/T_NI)^b (kelvin) below T_NI, 0 above [lcewarp assumption].
-T_NEMATIC_ISOTROPIC = 92.0  # degC, SPEC
+T_NEMATIC_ISOTROPIC = 92.0  # degC, the study
 HALLER_EXPONENT = 0.25
 
 

@@ -112,7 +112,7 @@ def ray_space(toward_light) -> optics.RaySpace:
 MIN_RAYS_PER_THREAD = 8192
 # LightTransport's transports (its docstring says what each does and costs).
 TRANSPORTS = ("march", "surface_march", "recursion")
-# Nodes per thread of the structure bounds: 400 posts on an H100 (light_profile.py)
+# Nodes per thread of the structure bounds: 400 posts on an H100 (python -m benchmarks.profile.light)
 # 0.28 ms at 256, 0.13 at 64, 0.12 at 32 and 16: at 256 too few threads (8k) fill the GPU.
 BOUNDS_CHUNK = 32
 
@@ -157,7 +157,7 @@ class LightTransport:
     nodes: exact where rays leave through nodes, as for light along the voxel lattice on an
     undeformed mesh; elsewhere it blurs the light arriving at a surface over one face. 400 posts
     on the CPU: 5x faster, BVH casts per ray 4.27 -> 0.54, up to 0.087 I0 off the march at shadow
-    edges) or "recursion" (SPEC's upstream recursion: each node takes the light interpolated on
+    edges) or "recursion" (the study's upstream recursion: each node takes the light interpolated on
     the exit face of its first hex, damped by exp(-lambda_e l); a sparse linear system in the nodal
     transmissions, solved by Jacobi sweeps on the device until the largest change is below
     recursion_tol; the interpolation blurs shadow edges over a voxel per hex crossed).
@@ -325,7 +325,7 @@ class LightTransport:
 
     @property
     def path_steps(self) -> wp.array:
-        """Hexes per ray of the last light marched (its cost; see benchmarks/light_profile.py)."""
+        """Hexes per ray of the last light marched (its cost; see benchmarks/profile/light.py)."""
         return self._scratch_of(self._last_marched).path_steps
 
     @property

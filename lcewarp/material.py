@@ -1,4 +1,4 @@
-"""Material constants of the LCE (SPEC Model 1), with units and the study's defaults."""
+"""Material constants of the LCE (Model 1 of docs/physics.md), with units and the study's defaults."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from lcewarp.kernels.mechanics.hyperelastic import MaterialParams
 VOLUMETRIC_LAWS = {"log": 0, "quadratic": 1}
 GAS_CONSTANT = 8.314462618  # J/(mol K)
 REFERENCE_TEMPERATURE = 60.0  # degC, where tau = the reference tau
-# Measured cis half-lives in the LCE (SPEC): (temperature degC, half-life s).
+# Measured cis half-lives in the LCE (docs/physics.md): (temperature degC, half-life s).
 CIS_HALF_LIVES = ((60.0, 40.0), (65.0, 34.0), (85.0, 17.0), (105.0, 6.0))
 
 

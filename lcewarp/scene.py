@@ -1,4 +1,4 @@
-"""Scene files: TOML -> validated, typed scene (pydantic), with units and SPEC defaults.
+"""Scene files: TOML -> validated, typed scene (pydantic), with units and the study's defaults.
 
 All validation lives here (the ``[[structures]]`` entries in lcewarp/scene_structures.py) and runs
 before any heavy work; a bad scene raises :class:`SceneError` whose message names each offending
@@ -78,7 +78,7 @@ class SimulationSection(_Section):
     # others march through their own structure and take the light arriving at its surface,
     # interpolated on the face: 3-5x faster at 100-400 posts on the CPU, 2x on an H100, tips within
     # 0.003-0.006 um of the march's; the default, and the march itself where no BVH is needed); or
-    # SPEC's upstream recursion.
+    # the study's upstream recursion.
     light_transport: Literal["march", "surface_march", "recursion"] = "surface_march"
     # A ray stops once the light it would carry is below this fraction of the incident intensity
     # (optical depth ln(1/light_cutoff)): a node deeper in shadow gets less than light_cutoff * I0.

@@ -356,7 +356,8 @@ class Simulation:
         if on != self.flags.lights_were_on:
             self.flags.split_dt = None  # a light switched: the intensity jump is no step error
         self.flags.lights_were_on = on
-        temperature_changes = self.thermal_actuation and self._order_scale(state.time + dt) != self.flags.solved_order_scale
+        order_scale = self._order_scale(state.time + dt)
+        temperature_changes = self.thermal_actuation and order_scale != self.flags.solved_order_scale
         if not on:
             settled = self.flags.shape_current and not temperature_changes
             if settled and not self.relaxation:

@@ -9,7 +9,7 @@ Knobs (each alone, the others at the scene's values, then all together along the
 - ``preconditioner``: multigrid and block Jacobi (the same answer to rtol: this knob shows cost only);
 - ``precision``: stiffness blocks stored in float32 or float64 (forces and the convergence test
   stay float64, so the answer is the same to rtol: this knob shows cost only);
-- ``light_transport``: SPEC's upstream recursion, the surface march (interior nodes interpolate the
+- ``light_transport``: the study's upstream recursion, the surface march (interior nodes interpolate the
   light arriving at their structure's surface) and the hex-by-hex ray march (exact path lengths);
 - ``light_cutoff``: the fraction of the incident light below which a ray stops, 1e-3 ... 1e-11;
 - ``model``: fem, and the reduced tiers (analytic, discrete) where they apply.

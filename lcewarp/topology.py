@@ -43,7 +43,7 @@ def _face_neighbors(hexes: np.ndarray, node_count: int) -> np.ndarray:
 
 def face_neighbors(mesh: HexMesh) -> np.ndarray:
     out = np.empty((mesh.element_count, 6), dtype=np.int32)
-    for s, n0, e0, local in per_structure(mesh, _face_neighbors):
+    for _, _, e0, local in per_structure(mesh, _face_neighbors):
         out[e0 : e0 + len(local)] = np.where(local >= 0, local + e0, -1)
     return out
 
@@ -59,7 +59,7 @@ def node_elements(mesh: HexMesh):
     """CSR of the hexes around each node: offsets (N+1,), elements, local corner index; int32."""
     offsets, elements, corners = [np.zeros(1, dtype=np.int64)], [], []
     total = 0
-    for s, n0, e0, (off, el, co) in per_structure(mesh, _node_elements):
+    for _, _, e0, (off, el, co) in per_structure(mesh, _node_elements):
         offsets.append(off[1:] + total)
         elements.append(el + e0)
         corners.append(co)
@@ -93,7 +93,7 @@ def block_sparsity(mesh: HexMesh):
     index of (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
     """
     parts, block_offset = [], 0
-    for s, n0, e0, (ro, cols, eb, di) in per_structure(mesh, _block_sparsity):
+    for _, n0, _, (ro, cols, eb, di) in per_structure(mesh, _block_sparsity):
         parts.append((ro[:-1] + block_offset, cols + n0, eb + block_offset, di + block_offset))
         block_offset += len(cols)
     row_offsets = np.concatenate([p[0] for p in parts] + [np.array([block_offset])])

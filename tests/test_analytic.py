@@ -63,10 +63,11 @@ def test_bending_mode_changes_sign_where_eps_zz_does():
     # The shear mode keeps its sign below 90 deg and flips with sin 2 theta.
     assert shear_mode(H, A, 5.0, 45.0, 0.05) > 0 > shear_mode(H, A, 5.0, 135.0, 0.05)
     assert shear_mode(H, A, 5.0, 0.0, 0.05) == 0.0
+
     # Seeking and avoiding branches differ by twice the bending mode, which changes sign.
-    gap = lambda th: (
-        tip_displacement(H, A, 5.0, th, 0.05, "seeking") - tip_displacement(H, A, 5.0, th, 0.05, "avoiding")
-    )  # noqa: E731
+    def gap(th):
+        return tip_displacement(H, A, 5.0, th, 0.05, "seeking") - tip_displacement(H, A, 5.0, th, 0.05, "avoiding")
+
     assert gap(below) > 0 > gap(above)
 
 
@@ -90,7 +91,7 @@ def test_balance_has_no_resultant_and_matches_the_beam_solution(edge, depth, the
     e_zz = layer_strains(theta, eps_a)[1]
     assert sol.axial_strain == pytest.approx(s * e_zz, rel=1e-12, abs=1e-18)
     assert sol.y2 == pytest.approx(-3 * s * (1 - s) * e_zz * H**2 / edge, rel=1e-12, abs=1e-15)
-    assert sol.y1 == pytest.approx(shear_mode(H, edge, depth, theta, eps_a), rel=1e-12, abs=1e-15)  # S10 = the SPEC y1
+    assert sol.y1 == pytest.approx(shear_mode(H, edge, depth, theta, eps_a), rel=1e-12, abs=1e-15)  # the printed y1
     # The arc agrees with kappa h^2 / 2 to second order in the rotation kappa h.
     rotation = abs(sol.curvature) * H
     assert abs(sol.y2_arc - sol.y2) <= rotation**2 * H

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import lcewarp
+from lcewarp.engine import build
 from lcewarp.geometry import build_hex_mesh, structures_from_scene
 from lcewarp.geometry.arrays import (
     gradient_layout,
@@ -18,7 +19,6 @@ from lcewarp.geometry.arrays import (
     square_layout,
     string_layout,
 )
-from lcewarp.engine import build
 from lcewarp.scene import SceneError, load_scene
 
 OUTPUT = {"frame_every": 2.0, "fields": ["intensity"], "usd": False, "xdmf": False, "plots": False}

@@ -17,7 +17,7 @@ from lcewarp.scene import SimulationSection
 from lcewarp.simulation import Simulation
 from lcewarp.state import State
 
-L_B = 5.0  # um, SPEC Beer length
+L_B = 5.0  # um, the study's Beer length
 
 
 def post(device, size=30.0, height=30.0, voxel=3.0, centers=((0.0, 0.0),), **kw):
@@ -147,7 +147,7 @@ def test_bvh_constructor_does_not_change_the_light(device, constructor):
     The slant is generic on purpose: with (1, 0.2, -0.1) rays from the 3 um grid cross other posts
     exactly through their corner edges, and Warp's ray-box test (a product with 1/direction, not
     conservative by an ulp) may then skip the leaf on either side of the edge. On CUDA the SAH and
-    median trees lost 8 such entries of 1,815 rays (benchmarks/bvh_check.py lists them), where
+    median trees lost 8 such entries of 1,815 rays (tests/test_crosschecks.py checks them), where
     the LBVH tree and the CPU kept them. A generic ray meets an edge with probability ~1e-7."""
     model = post(device, height=12.0, centers=((0.0, 0.0), (45.0, 0.0), (90.0, 0.0)))
     direction = (1.0, 0.2137, -0.0931)
@@ -284,11 +284,11 @@ def test_grazing_and_axial_light_are_finite_and_continuous(device):
 def test_light_inside_a_post_is_continuous_under_a_tiny_deformation(device, rng, transport, self_shadowing):
     """A horizontal lamp pair along the voxel lattice (the array runs' light) sends every ray along
     the faces between hex layers. Moving the nodes by 1e-4 um warps those faces within float32 of
-    the rays; the light inside the posts must move by round-off, not jump (a ray the exit test lost
-    there was once sent on as if in air: skipping the rest of its post, it gave 5 % of the interior
-    nodes of a 16-post array up to 0.54 I0 too much light after one lit second; the recursion took
-    a ray leaving its first hex at once, through such a face, as starting in air: ~10 % of the
-    interior nodes up to 1 I0 off, until session 11). Boundary nodes of
+    the rays; the light inside the posts must move by round-off, not jump (a ray that the exit test
+    loses there and sends on as if in air skips the rest of its post: 5 % of the interior nodes of
+    a 16-post array get up to 0.54 I0 too much light after one lit second; a recursion that takes a
+    ray leaving its first hex at once, through such a face, as starting in air puts ~10 % of the
+    interior nodes up to 1 I0 off). Boundary nodes of
     faces the light grazes are left out: there the side a ray runs on is decided by the deformation."""
     model = post(device, height=45.0, centers=((0.0, 0.0), (-45.0, 2.0)))
     lights = lamp_pair((1.0, 0.0, 0.0), 1.0)
@@ -393,7 +393,7 @@ def test_arrhenius_relaxation_time():
     taus = [m.relaxation_time(t) for t, _ in CIS_HALF_LIVES]
     assert all(a > b for a, b in zip(taus, taus[1:]))
     # The fitted law reproduces the measured half-life ratios (relative to 60 C) within 25%.
-    for (t, h), tau in zip(CIS_HALF_LIVES, taus):
+    for (_, h), tau in zip(CIS_HALF_LIVES, taus):
         assert tau / 120.0 == pytest.approx(h / CIS_HALF_LIVES[0][1], rel=0.25)
 
 
@@ -501,7 +501,7 @@ def test_lights_marched_on_their_own_streams_equal_one_after_another(rng, transp
         assert np.array_equal(a, b)
 
 
-# ---- SPEC's upstream recursion (the alternative transport; the march is the default) ----------
+# ---- the study's upstream recursion (the alternative transport; the march is the default) ----------
 
 
 @pytest.mark.parametrize("direction", [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, -1.0)])

@@ -1,7 +1,7 @@
 """Mechanics of the LCE finite elements: derivatives, exact solutions, locking, robustness.
 
 Every expected value here comes from an analytic solution, a finite difference, beam theory or
-an independent FE code (../shared/peers), never from a number this code printed.
+independent FE codes (the peers of benchmarks/README.md), never from a number this code printed.
 """
 
 import math
@@ -255,7 +255,7 @@ def test_failed_solve_raises_and_keeps_the_state(device):
     assert np.array_equal(state.positions.numpy(), before)
 
 
-PEER_N4_TIP = 4.9124  # um, every peer in ../shared/peers/README.md
+PEER_N4_TIP = 4.9124  # um, every peer (benchmarks/README.md, "Peers")
 PEER_N10_TIP = 15.2246
 
 

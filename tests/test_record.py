@@ -77,17 +77,24 @@ def synthetic_result(
 
     values = {"positions": positions, "trans_fraction": trans, "intensity": intensity}
     arrays = {
-        "mesh": mesh, "surface_nodes": surface_nodes, "surface_quads": surface_quads, "structure_of_quad": structure_of_quad,
-        "surface_positions": positions[:, surface_nodes].astype(np.float32), "surface_trans": trans[:, surface_nodes].astype(np.float32),
-        "light_on": light_on, "time": time,
-    }  # fmt: skip
+        "mesh": mesh,
+        "surface_nodes": surface_nodes,
+        "surface_quads": surface_quads,
+        "structure_of_quad": structure_of_quad,
+        "surface_positions": positions[:, surface_nodes].astype(np.float32),
+        "surface_trans": trans[:, surface_nodes].astype(np.float32),
+        "light_on": light_on,
+        "time": time,
+    }
     name = "two posts" if P == 2 else f"array of {P}"
     if writer == "ResultWriter":
         from lcewarp.record.hdf5 import Frame, ResultHeader, ResultWriter
 
         header = ResultHeader(
             rest_positions=rest, hexes=mesh.hexes, structure_of_node=owner, structure_names=list(mesh.names),
-            rest_centers=np.asarray(centers, dtype=np.float64), surface_nodes=surface_nodes, surface_quads=surface_quads,
+            rest_centers=np.asarray(centers, dtype=np.float64),
+            surface_nodes=surface_nodes,
+            surface_quads=surface_quads,
             structure_of_quad=structure_of_quad, light_directions=[light["direction"] for light in LIGHTS],
             light_intensities=[light["intensity"] for light in LIGHTS], light_names=[light["name"] for light in LIGHTS],
             light_on_intervals=[None] * len(LIGHTS), fields=list(fields),

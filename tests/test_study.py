@@ -71,7 +71,8 @@ def test_each_set_of_methods_is_warmed_up_once_before_it_is_timed(tmp_path, monk
     warm = [k for k, c in enumerate(calls) if c[1] == 12.0]  # on the coarse voxel
     timed = [k for k, c in enumerate(calls) if c[1] == 6.0]
     assert len(warm) + len(timed) == len(calls) and len(timed) == 5 + 2
-    # one warm-up per set of methods (float64: the dt ladder and precision float64; float32), each before its first timed run
+    # one warm-up per set of methods (float64: the dt ladder and precision float64; float32),
+    # each before its first timed run
     assert sorted(calls[k][2] for k in warm) == ["float32", "float64"]
     for k in warm:
         assert k + 1 in timed and calls[k + 1][2] == calls[k][2]

@@ -1,4 +1,4 @@
-"""Discrete array model cases (SPEC Model 3): posts x steps per second.
+"""Discrete array model cases (Supplementary Model 3): posts x steps per second.
 
 Square arrays of z-aligned circular posts (30 um diameter, 150 um tall, 75 um pitch) lit at
 115 mW/cm^2 along the rows (``-row``, the default) or along the diagonal (``-diagonal``), slightly

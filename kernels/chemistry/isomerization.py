@@ -1,4 +1,4 @@
-"""Per-node trans-to-cis isomerization (SPEC "Isomerization"), launched by lcewarp/chemistry.py.
+"""Per-node trans-to-cis isomerization (docs/physics.md, "Isomerization"), launched by lcewarp/chemistry.py.
 
     dn_t/dt = -Gamma I n_t + (1 - n_t) / tau
 

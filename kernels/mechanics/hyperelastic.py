@@ -1,4 +1,4 @@
-"""The LCE free-energy density (SPEC Model 1) as pure Warp functions.
+"""The LCE free-energy density (Model 1 of docs/physics.md) as pure Warp functions.
 
 Per unit reference volume (MPa = pJ/um^3)::
 

@@ -1,4 +1,4 @@
-"""Light transport through the deformed hex mesh (SPEC "Light transport").
+"""Light transport through the deformed hex mesh (docs/physics.md, "Light transport").
 
 Per element attenuation lambda_e = (1 / l_B) * mean of its 8 nodal trans fractions (1/um):
 bleached (cis-rich) material becomes transparent, which makes the front travel.

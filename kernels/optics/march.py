@@ -25,7 +25,7 @@ MAX_MARCH_STEPS = wp.constant(4096)
 # A ray that advances less than the BVH offset this many steps in a row is stuck on a degenerate
 # crossing (a grazing ray on a warped face or edge, where float32 round-off decides each side):
 # it is moved on by STALL_SKIP offsets (attenuated by the hex it is in), which ends any cycle.
-# Measured on 100 posts after one lit step (CPU, benchmarks/light_in_run.py): without this guard
+# Measured on 100 posts after one lit step (CPU, benchmarks/profile/light_in_run.py): without this guard
 # and the no-way-back rule of element_exit, 7,944 rays ran into MAX_MARCH_STEPS and the light
 # took 10.2 s against 4.0 s at rest; with them, no ray does (the longest takes 818 steps), 4.4 s.
 MAX_STALLS = wp.constant(8)
@@ -121,7 +121,7 @@ def surface_transmission(
 
 def _march_kernel(stage: int, name: str):
     """march_optical_depth specialized to one stage at compile time: each stage keeps the
-    registers of its own code (sm_90, benchmarks/gpu_registers.py: 128 each, two 256-thread blocks
+    registers of its own code (sm_90, benchmarks/profile/gpu_registers.py: 128 each, two 256-thread blocks
     per SM; at 129 and above only one fits; one kernel branching on the stage at run time took 128
     where the exact march alone takes 107)."""
 

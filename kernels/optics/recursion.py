@@ -1,4 +1,4 @@
-"""SPEC's upstream recursion of the light transport (LightTransport with transport = "recursion",
+"""the study's upstream recursion of the light transport (LightTransport with transport = "recursion",
 lcewarp/light.py): each node's transmission as a combination of the transmissions of the nodes
 upstream of it (upstream_system), solved by Jacobi sweeps (upstream_sweep).
 """
@@ -24,7 +24,7 @@ def upstream_system(
     coefficient: wp.array2d(dtype=wp.float64),
     source: wp.array(dtype=wp.float64),
 ):
-    """One row of the upstream recursion of SPEC "Light transport" per node i (transmission
+    """One row of the upstream recursion of docs/physics.md, "Light transport" per node i (transmission
     T = I / I0): T_i = source_i + sum_k coefficient[i, k] T[upstream[i, k]].
 
     Inside material the ray towards the light leaves the first hex through a face at path length

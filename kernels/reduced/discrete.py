@@ -1,10 +1,10 @@
-"""Warp kernels of the discrete array model (SPEC Model 3), float32 throughout; lcewarp/reduced/
+"""Warp kernels of the discrete array model (Supplementary Model 3), float32 throughout; lcewarp/reduced/
 discrete.py (DiscreteArrayModel) launches them.
 
 Posts are straight cylinders (radius R_k, height h_k, base centre c_k) whose tip is displaced by
 u_k (um, horizontal). Each post is a stack of N disks; disk i (0..N-2: the top disk has weight 0)
 sits at height z_i = (i + 1/2) h_k / N with its centre at c_k + (z_i / h_k) u_k and enters the tip
-force with weight (N - i - 1) / N^2 (SPEC: F_total = (1/N) sum_i (N - i - 1)/N F_i).
+force with weight (N - i - 1) / N^2 (the supplement: F_total = (1/N) sum_i (N - i - 1)/N F_i).
 
 Light: per lamp (a group of nearly parallel lights) the lit crescent is taken in the lamp's
 horizontal frame, xi along the propagation direction l, eta along n = (-l_y, l_x). A ray at lateral

@@ -171,7 +171,8 @@ def build_hex_mesh(structures: list[StructureCells]) -> HexMesh:
             if not fixed.any():
                 raise ValueError(
                     f"structure {st.name!r}: no node lies within {st.anchor_radius} um of the anchor point "
-                    f"{np.round(np.asarray(st.anchor_point, dtype=float), 3).tolist()} um (nothing would hold the structure)"
+                    f"{np.round(np.asarray(st.anchor_point, dtype=float), 3).tolist()} um "
+                    "(nothing would hold the structure)"
                 )
             clamped.append(fixed)
         else:

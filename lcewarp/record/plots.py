@@ -274,7 +274,8 @@ def _plot_time(r: dict, sel: np.ndarray, path: Path) -> None:
         "components (x solid, y dashed, z dotted)" if len(sel) <= MAX_INDIVIDUAL else "components", fontsize="small"
     )
     fig.suptitle(
-        f"{r['scene']}: tip displacement (um) and twist (deg) vs time (s)\ntwist counter-clockwise seen from +z; shaded: light on"
+        f"{r['scene']}: tip displacement (um) and twist (deg) vs time (s)\n"
+        "twist counter-clockwise seen from +z; shaded: light on"
     )
     fig.savefig(path, dpi=150)
 

@@ -1,4 +1,4 @@
-"""Reduced models: the analytic bimorph (SPEC Model 2) and the discrete array model (Model 3).
+"""Reduced models: the analytic bimorph (Supplementary Model 2) and the discrete array model (Model 3).
 
     result = lcewarp.run(scene)          # simulation.model = "analytic" | "discrete" runs these
 

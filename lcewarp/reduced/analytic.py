@@ -1,4 +1,4 @@
-"""Model 2: the analytic light-seeking / light-avoiding bimorph of a single square post (SPEC).
+"""Model 2: the analytic light-seeking / light-avoiding bimorph of a single square post (docs/physics.md).
 
 A square post of height h and edge a (um), director at angle theta from z in its tilt plane (the
 plane of z and the director; "y" below is the horizontal axis of that plane). The light activates a
@@ -11,7 +11,7 @@ director and an expansion eps_a/2 across it (volume kept):
 
 Two modes move the tip: the shear of the layer spread over the section, y1 = h (l_B/a) tau_yz
 (:func:`shear_mode`), and the bending of the bilayer formed by the layer and the passive core,
-y2 (:func:`bending_mode`, the SPEC closed form; :func:`bilayer_balance`, the force and moment
+y2 (:func:`bending_mode`, the closed form of Supplementary Model 2; :func:`bilayer_balance`, the force and moment
 balance it stands for). Light on the side the shear moves to: y = y1 + y2 (light seeking); on the
 other side: y = y1 - y2 (light avoiding) (:func:`tip_displacement`). Signs: eps_a > 0 is a
 contraction; y2 > 0 bends towards the lit face; y1 > 0 moves the tip along the shear direction
@@ -34,9 +34,9 @@ the circular arc gives (1 - cos kappa L)/kappa, L = h (1 + e0)) and y1 = gamma h
 layer, s = l_B / a:
 
     e0 = s eps_zz,   kappa = -6 s (1 - s) eps_zz / a,   y2 = -3 s (1 - s) eps_zz h^2 / a,
-    y1 = s tau_yz h  (= the SPEC y1 exactly).
+    y1 = s tau_yz h  (= the printed y1 exactly).
 
-The SPEC closed form (h1, h2, y2) is not this balance. To first order in eps_a it gives
+The closed form of Supplementary Model 2 (h1, h2, y2) is not this balance. To first order in eps_a it gives
 y2 = -6 s eps_zz h^2 / (a (1 + 6 s + s/(1 - s))), i.e. y2_closed / y2_balance = 2 / (1 + 6 s - 6 s^2):
 2 for a thin layer (l_B/a -> 0), 1 at s = (3 - sqrt 3)/6 = 0.211 (l_B = 5 um on a 23.7 um post),
 1.09 for l_B = 5 um on the study's 30 um post, 0.86 at s = 1/3 (a 15 um post). The closed form's
@@ -47,7 +47,7 @@ h/(h - dh), terms of order eps_a^2 (checked in tests/test_analytic.py). Both are
 ``reduced.bending = "closed-form"`` (the study's, the default) or ``"balance"``.
 
 eps_a of a scene: the free contraction along the director of fully activated material is
-alpha beta n_c / (2 mu) = alpha_ratio beta n_c / 2 (SPEC Model 1, free activated cube), with n_c
+alpha beta n_c / (2 mu) = alpha_ratio beta n_c / 2 (Model 1 of docs/physics.md, free activated cube), with n_c
 the cis fraction of the layer: photostationary n_c = (I/I_s) / (1 + I/I_s), I_s = 1/(Gamma tau),
 Gamma I in 1/s = 1e-4 I[mW/cm^2] (:func:`photostationary_cis`); with ``reduced.kinetics`` it
 follows dn_c/dt = Gamma I (1 - n_c) - n_c / tau exactly over each step (rate Gamma I + 1/tau).
@@ -88,7 +88,7 @@ def shear_mode(height, edge, depth, theta, eps_a):
 
 
 def bending_mode(height, edge, depth, theta, eps_a):
-    """y2, um: the SPEC closed form of the bending mode, positive towards the lit face.
+    """y2, um: the closed form of Supplementary Model 2 of the bending mode, positive towards the lit face.
 
         dh = -eps_zz h,  h1 = h - dh + dh / (h/(h - dh) (6 l_B/a + l_B/(a - l_B)) + 1),
         h2 = (a h - l_B (h1 + dh)) / (a - l_B),  y2 = h (h2 - h1) / a
@@ -178,7 +178,7 @@ def bilayer_balance(height, edge, depth, theta, eps_a, fibres: int = 2000, profi
 
 def tip_displacement(height, edge, depth, theta, eps_a, branch: str = "seeking", bending: str = "closed-form"):
     """Tip displacement y (um) along the shear direction: y1 + y2 (light seeking) or y1 - y2 (light
-    avoiding). bending: "closed-form" (SPEC) or "balance" (:func:`bilayer_balance`)."""
+    avoiding). bending: "closed-form" (the supplement) or "balance" (:func:`bilayer_balance`)."""
     if branch not in ("seeking", "avoiding"):
         raise ValueError(f"branch must be 'seeking' or 'avoiding', got {branch!r}")
     y1 = shear_mode(height, edge, depth, theta, eps_a)
@@ -205,7 +205,7 @@ def photostationary_cis(intensity, excitation_per_intensity: float = 1e-4, tau: 
 
 def free_contraction(cis_fraction, alpha_ratio: float = 0.175, beta: float = 1.0):
     """eps_a = alpha beta n_c / (2 mu) = alpha_ratio beta n_c / 2: the free contraction along the
-    director of material at cis fraction n_c (SPEC Model 1's free activated cube)."""
+    director of material at cis fraction n_c (Model 1 of docs/physics.md's free activated cube)."""
     return alpha_ratio * beta * np.asarray(cis_fraction, dtype=np.float64) / 2.0
 
 
@@ -312,7 +312,7 @@ class AnalyticEngine:
         self.effects = {
             "model": {
                 "ran": True,
-                "why": f"simulation.model = 'analytic' (SPEC Model 2, {r.bending}, branch {r.branch})",
+                "why": f"simulation.model = 'analytic' (Supplementary Model 2, {r.bending}, branch {r.branch})",
             },
             "mechanics": {
                 "ran": self.mechanics,

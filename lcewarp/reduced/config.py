@@ -10,9 +10,9 @@ Shared by both reduced models:
 Model 2, ``simulation.model = "analytic"`` (single square posts, lcewarp/reduced/analytic.py):
 
     branch              "auto"  "seeking" (y = y1 + y2) | "avoiding" (y = y1 - y2) along the shear
-                                direction, as printed in SPEC; "auto": per lit face, the shear mode
+                                direction, as printed in the supplement; "auto": per lit face, the shear mode
                                 along the shear direction plus the bending mode towards that face
-    bending             "closed-form"   the SPEC closed form (h1, h2, y2) | "balance": the force and
+    bending             "closed-form"   the closed form of Supplementary Model 2 (h1, h2, y2) | "balance": the force and
                                 moment balance of the bilayer section (they differ, see analytic.py)
 
 Model 3, ``simulation.model = "discrete"`` (arrays of cylindrical posts, lcewarp/reduced/discrete.py):

@@ -1,4 +1,4 @@
-"""Model 3: the discrete array model (SPEC), Warp kernels over posts and disks (kernels/reduced/discrete.py).
+"""Model 3: the discrete array model (docs/physics.md), Warp kernels over posts and disks (kernels/reduced/discrete.py).
 
 Each post is a cylinder of diameter a = size (square and polygon posts are modelled as cylinders of
 that diameter) and height h, a stack of N disks, straight and tilted: the tip is displaced by
@@ -25,7 +25,7 @@ around the RK step: exact exponential, RK, exact exponential).
 Defaults from beam theory (uniform modulus E = material's small-strain Young's modulus): the
 activated area S of a disk with free axial contraction e n_c bends the section with curvature
 kappa = e int_S n_c r dA / I about its centroid (I = pi a^4 / 64); summed over the height, the tip
-moves sum_i kappa_i (h - z_i) h / N. The SPEC sum (N - i - 1)/N ~ (h - z_i)/h is this with
+moves sum_i kappa_i (h - z_i) h / N. The printed sum (N - i - 1)/N ~ (h - z_i)/h is this with
 P_light / k = e h^2 / I, so the defaults k = 3 E I / h^3 (the cantilever's tip stiffness) and
 P_light = 3 E e / h, e = alpha_ratio beta (1 + 3 cos 2 theta) / 8 the axial contraction per unit cis
 fraction of a layer with director angle theta (> 0 below the magic angle: towards the light).
@@ -688,7 +688,7 @@ class DiscreteEngine:
         m = self.model
         tolerances = f", rtol {m.rtol:g}, atol {m.atol:g} um" if m.integrator == "adaptive" else ""
         return {
-            "model": {"ran": True, "why": "simulation.model = 'discrete' (SPEC Model 3)"},
+            "model": {"ran": True, "why": "simulation.model = 'discrete' (Supplementary Model 3)"},
             "mechanics": {
                 "ran": m.mechanics,
                 "why": "the tips follow the springs" if m.mechanics else "effects.mechanics = false: tips at rest",
