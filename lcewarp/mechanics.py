@@ -29,21 +29,17 @@ A solve that does not converge raises :class:`EquilibriumError` and leaves the s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 import warp as wp
 
 from lcewarp.device import HostGraph, launch, launch_element_groups, launch_rows
 from lcewarp.kernels.mechanics import hex8, linalg, stiffness_cpu
+from lcewarp.solver_options import EquilibriumError, SolveReport, SolverOptions
 
-
-class EquilibriumError(RuntimeError):
-    """The equilibrium solve failed; ``report`` holds the iteration history."""
-
-    def __init__(self, message: str, report: SolveReport):
-        super().__init__(message)
-        self.report = report
+__all__ = ["EquilibriumError", "EquilibriumSolver", "SolveReport", "SolverOptions"]
 
 
 # Elements from which the CPU's energy gradient runs by element groups from threads: below, the
@@ -51,77 +47,6 @@ class EquilibriumError(RuntimeError):
 # one launch, 8.6 ms by groups; 400 posts at 6 um, 250,000 hexes: 210 -> 131 ms on 2 cores).
 THREADED_GRADIENT_ELEMENTS = 50_000
 GRADIENT_CHUNK = 2048  # elements of a group per thread, at least
-
-
-@dataclass
-class SolverOptions:
-    """rtol: relative force residual (|P g| / |P g_load|); max_newton: Newton iteration cap;
-    cg_forcing_max: loosest relative PCG tolerance of a Newton step (Eisenstat-Walker forcing term
-    between cg_forcing_min and this); cg_max_iter: PCG iteration cap per Newton step; armijo: sufficient
-    decrease constant; max_halvings: line-search halvings before regularizing; max_regularizations:
-    Levenberg shifts (x10 each) before giving up; watchdog_steps, watchdog_tries: a full Newton step
-    without sufficient decrease may be followed by up to watchdog_steps more full steps, kept only
-    if they end with sufficient decrease over the point they left (else the solve returns there
-    and backtracks), at most watchdog_tries times per solve; preconditioner: "multigrid" (geometric V-cycle,
-    lcewarp/multigrid.py) or "jacobi" (3x3 block Jacobi); stiffness_precision: storage of the
-    stiffness blocks (and the multigrid's coarse operators), "float64" or "float32". float32 halves
-    the memory traffic of every matrix product; energies, forces and the convergence test stay
-    float64, so the equilibrium is as accurate, only the Newton direction is rounded (~1e-7 of
-    the stiffness, times its condition number)."""
-
-    rtol: float = 1e-6
-    max_newton: int = 60
-    cg_forcing_max: float = 0.1
-    cg_forcing_min: float = 1e-10
-    cg_max_iter: int = 4000
-    armijo: float = 1e-4
-    max_halvings: int = 30
-    max_regularizations: int = 8
-    watchdog_steps: int = 2
-    watchdog_tries: int = 2
-    preconditioner: str = "multigrid"  # "multigrid" (voxel meshes; else block Jacobi) | "jacobi"
-    stiffness_precision: str = "float64"  # "float64" | "float32"
-
-    @classmethod
-    def from_settings(cls, settings) -> SolverOptions:
-        """The scene's solver settings ([simulation] rtol, preconditioner, stiffness_precision)."""
-        return cls(
-            rtol=settings.rtol, preconditioner=settings.preconditioner, stiffness_precision=settings.stiffness_precision
-        )
-
-    def __post_init__(self):
-        if self.preconditioner not in ("multigrid", "jacobi"):
-            raise ValueError(f"preconditioner must be 'multigrid' or 'jacobi', got {self.preconditioner!r}")
-        if self.stiffness_precision not in ("float64", "float32"):
-            raise ValueError(f"stiffness_precision must be 'float64' or 'float32', got {self.stiffness_precision!r}")
-
-    @property
-    def block_dtype(self):
-        """Warp dtype of a stored 3x3 stiffness block."""
-        return wp.mat33f if self.stiffness_precision == "float32" else wp.mat33d
-
-
-@dataclass
-class SolveReport:
-    """History of one equilibrium solve. Forces in uN, energies in pJ."""
-
-    converged: bool = False
-    newton_iterations: int = 0
-    cg_iterations: int = 0
-    load_norm: float = 0.0
-    residuals: list = field(default_factory=list)
-    energies: list = field(default_factory=list)
-    step_lengths: list = field(default_factory=list)
-    negative_curvature: int = 0
-    regularizations: int = 0
-    started_from_guess: bool = False
-    watchdog_kept: int = 0  # tentative full-step sequences that ended lower and were kept
-    watchdog_restores: int = 0  # ... that did not, and went back to their saved point
-    message: str = ""
-
-    @property
-    def relative_residual(self) -> float:
-        return self.residuals[-1] / self.load_norm if self.load_norm > 0 else 0.0
 
 
 class EquilibriumSolver:
@@ -460,137 +385,7 @@ class EquilibriumSolver:
         Newton starts from it instead of the state's positions if it is admissible and its energy
         is lower. Raises EquilibriumError (state unchanged) if it does not converge.
         """
-        opt, m = self.options, self.model
-        x, tf = state.positions, state.trans_fraction
-        report = SolveReport(load_norm=self.load_norm(tf))
-        tolerance = max(opt.rtol * report.load_norm, self.absolute_tolerance)
-        start = wp.clone(x)
-
-        def fail(reason: str):
-            wp.copy(x, start)
-            report.message = reason
-            raise EquilibriumError(reason, report)
-
-        energy, valid = self.energy_gradient(x, tf, self.gradient)
-        if guess is not None:
-            guess_energy, guess_valid = self.energy_gradient(guess, tf, self.trial_gradient)
-            # Lower energy = nearer the minimum in the stiffness norm (E - E* ~ |x - x*|_H^2 / 2);
-            # the force residual is no judge, dominated as it is by the stiffest local modes.
-            if guess_valid and (not valid or guess_energy < energy):
-                wp.copy(x, guess)
-                energy, valid = guess_energy, True
-                self.gradient, self.trial_gradient = self.trial_gradient, self.gradient
-                report.started_from_guess = True
-        if not valid:
-            fail("the starting configuration has an inverted element or exceeds the Gent limit")
-        self.shift.zero_()
-        shift = 0.0
-        forcing = opt.cg_forcing_max
-        watchdog = None  # while tentative full Newton steps run: the saved point's energy, slope, steps taken
-        watchdog_tries = 0
-
-        def restore_saved():
-            nonlocal energy, watchdog
-            wp.copy(x, self._saved_positions)
-            wp.copy(self.gradient, self._saved_gradient)
-            energy, watchdog = watchdog["energy"], None
-            report.watchdog_restores += 1
-
-        for newton in range(opt.max_newton + 1):
-            gnorm = math.sqrt(self.dot(self.gradient, self.gradient))
-            report.residuals.append(gnorm)
-            if watchdog is None:
-                report.energies.append(energy)
-            if not math.isfinite(gnorm):
-                if watchdog is not None:
-                    restore_saved()
-                    continue
-                fail(f"non-finite force residual at Newton iteration {newton}")
-            if gnorm <= tolerance:
-                if watchdog is None or energy <= watchdog["energy"]:
-                    if watchdog is not None:
-                        report.energies.append(energy)
-                    report.converged = True
-                    report.newton_iterations = newton
-                    report.message = "converged"
-                    return report
-                restore_saved()  # a stationary point above the saved energy: not the minimum sought
-                continue
-            if newton == opt.max_newton:
-                break
-            self.assemble_hessian(x, tf)
-            wp.launch(linalg.negate_to, dim=m.node_count, inputs=[self.gradient], outputs=[self.rhs], device=m.device)
-            forcing = self._forcing(report.residuals, forcing, tolerance)
-            for _regularization in range(opt.max_regularizations + 1):
-                its, negative = self.solve_linear(self.rhs, forcing)
-                report.cg_iterations += its
-                report.negative_curvature += int(negative)
-                slope = self.dot(self.gradient, self.direction)
-                if not slope < 0.0:
-                    # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
-                    self._precondition(self.rhs, self.direction)
-                    slope = self.dot(self.gradient, self.direction)
-                if watchdog is not None:
-                    trial_energy, valid = self._trial(x, tf, 1.0)
-                    step = (1.0, trial_energy, True) if valid else None
-                    break
-                step = self._line_search(x, tf, energy, gnorm, slope, tentative=watchdog_tries < opt.watchdog_tries)
-                if step is not None:
-                    break
-                # Regularize: H + shift I, shift growing from 1e-4 of the mean diagonal stiffness.
-                shift = max(10.0 * shift, 1e-4 * self._mean_diagonal())
-                report.regularizations += 1
-                self.shift.fill_(shift)
-                self._update_preconditioner()
-            else:
-                fail(f"line search found no admissible step at Newton iteration {newton} (|g| = {gnorm:.3e} uN)")
-            if step is None:  # the tentative full step inverted an element: back to the saved point
-                restore_saved()
-                continue
-            alpha, trial_energy, tentative = step
-            if tentative and watchdog is None:
-                # Full step without sufficient decrease (typical of a first step with large rotations:
-                # the linearized motion stretches the material): keep the point, take up to
-                # watchdog_steps full Newton steps, and come back here unless they end lower.
-                wp.copy(self._saved_positions, x)
-                wp.copy(self._saved_gradient, self.gradient)
-                watchdog = {"energy": energy, "slope": slope, "steps": 0}
-                watchdog_tries += 1
-            report.step_lengths.append(alpha)
-            wp.copy(x, self.trial)
-            self.gradient, self.trial_gradient = self.trial_gradient, self.gradient
-            energy = trial_energy
-            if watchdog is not None:
-                watchdog["steps"] += 1
-                if energy <= watchdog["energy"] + opt.armijo * watchdog["slope"]:
-                    watchdog = None  # sufficient decrease over the saved point: keep going from here
-                    report.watchdog_kept += 1
-                elif watchdog["steps"] >= opt.watchdog_steps:
-                    restore_saved()
-            if shift > 0.0:
-                shift *= 0.1 if shift > 1e-12 else 0.0
-                self.shift.fill_(shift)
-        report.newton_iterations = opt.max_newton
-        fail(
-            f"no convergence in {opt.max_newton} Newton iterations: |g| / |g_load| = "
-            f"{report.residuals[-1] / max(report.load_norm, 1e-300):.3e} > rtol = {opt.rtol:.1e}"
-        )
-
-    def _forcing(self, residuals: list, previous: float, tolerance: float) -> float:
-        """Relative PCG tolerance of the next Newton step (Eisenstat-Walker choice 2, gamma 0.9).
-
-        Tight where Newton converges fast (nearly linear steps), loose where it does not, and never
-        tighter than needed to reach the Newton tolerance.
-        """
-        opt = self.options
-        if len(residuals) < 2:
-            eta = opt.cg_forcing_max
-        else:
-            eta = 0.9 * (residuals[-1] / residuals[-2]) ** 2
-            if 0.9 * previous**2 > 0.1:
-                eta = max(eta, 0.9 * previous**2)
-        eta = max(eta, 0.5 * tolerance / residuals[-1])
-        return min(opt.cg_forcing_max, max(opt.cg_forcing_min, eta))
+        return _NewtonSolve(self, state).run(guess)
 
     def _mean_diagonal(self) -> float:
         d = self.values.numpy()[self.model.diag_index.numpy()]
@@ -628,3 +423,174 @@ class EquilibriumSolver:
                     return alpha, trial_energy, True
             alpha *= 0.5
         return None
+
+
+@dataclass
+class _Watchdog:
+    """The point left by a tentative full Newton step (its positions and gradient are in the
+    solver's _saved_positions, _saved_gradient): its energy (pJ), the slope g . d of the step
+    taken from it (pJ per unit step length), and the full steps taken since."""
+
+    energy: float
+    slope: float
+    steps: int = 0
+
+
+class _NewtonSolve:
+    """One call of :meth:`EquilibriumSolver.solve`: the iterate's energy, the Levenberg shift, the
+    forcing term and the watchdog, with the solver's arrays as scratch."""
+
+    def __init__(self, solver: EquilibriumSolver, state):
+        self.solver, self.options = solver, solver.options
+        self.x, self.tf = state.positions, state.trans_fraction
+        self.report = SolveReport(load_norm=solver.load_norm(self.tf))
+        self.tolerance = max(self.options.rtol * self.report.load_norm, solver.absolute_tolerance)
+        self.start = wp.clone(self.x)
+        self.energy = 0.0  # pJ, at x
+        self.shift = 0.0  # Levenberg shift of the Hessian, uN/um
+        self.forcing = self.options.cg_forcing_max
+        self.watchdog: _Watchdog | None = None  # while tentative full Newton steps run
+        self.watchdog_tries = 0
+
+    def run(self, guess) -> SolveReport:
+        opt, sv = self.options, self.solver
+        self.choose_start(guess)
+        sv.shift.zero_()
+        for newton in range(opt.max_newton + 1):
+            gnorm = math.sqrt(sv.dot(sv.gradient, sv.gradient))
+            verdict = self.check(newton, gnorm)
+            if verdict == "converged":
+                return self.report
+            if verdict == "restored":
+                continue
+            if newton == opt.max_newton:
+                break
+            step, slope = self.newton_step(newton, gnorm)
+            if step is None:  # the tentative full step inverted an element: back to the saved point
+                self.restore_saved()
+                continue
+            self.accept(step, slope)
+        self.report.newton_iterations = opt.max_newton
+        self.fail(
+            f"no convergence in {opt.max_newton} Newton iterations: |g| / |g_load| = "
+            f"{self.report.residuals[-1] / max(self.report.load_norm, 1e-300):.3e} > rtol = {opt.rtol:.1e}"
+        )
+
+    def fail(self, reason: str) -> NoReturn:
+        """Put the state back where the solve started and raise."""
+        wp.copy(self.x, self.start)
+        self.report.message = reason
+        raise EquilibriumError(reason, self.report)
+
+    def choose_start(self, guess) -> None:
+        """Start from the state's positions, or from ``guess`` if it is admissible and lower."""
+        sv = self.solver
+        energy, valid = sv.energy_gradient(self.x, self.tf, sv.gradient)
+        if guess is not None:
+            guess_energy, guess_valid = sv.energy_gradient(guess, self.tf, sv.trial_gradient)
+            # Lower energy = nearer the minimum in the stiffness norm (E - E* ~ |x - x*|_H^2 / 2);
+            # the force residual is no judge, dominated as it is by the stiffest local modes.
+            if guess_valid and (not valid or guess_energy < energy):
+                wp.copy(self.x, guess)
+                energy, valid = guess_energy, True
+                sv.gradient, sv.trial_gradient = sv.trial_gradient, sv.gradient
+                self.report.started_from_guess = True
+        if not valid:
+            self.fail("the starting configuration has an inverted element or exceeds the Gent limit")
+        self.energy = energy
+
+    def check(self, newton: int, gnorm: float) -> str | None:
+        """Record the iterate; "converged" (report complete), "restored" (the watchdog went back
+        to its saved point), or None: take a Newton step."""
+        report, watchdog = self.report, self.watchdog
+        report.residuals.append(gnorm)
+        if watchdog is None:
+            report.energies.append(self.energy)
+        if not math.isfinite(gnorm):
+            if watchdog is not None:
+                self.restore_saved()
+                return "restored"
+            self.fail(f"non-finite force residual at Newton iteration {newton}")
+        if gnorm <= self.tolerance:
+            if watchdog is None or self.energy <= watchdog.energy:
+                if watchdog is not None:
+                    report.energies.append(self.energy)
+                report.converged = True
+                report.newton_iterations = newton
+                report.message = "converged"
+                return "converged"
+            self.restore_saved()  # a stationary point above the saved energy: not the minimum sought
+            return "restored"
+        return None
+
+    def restore_saved(self) -> None:
+        """Back to the point the watchdog saved, ending its tentative steps."""
+        sv = self.solver
+        wp.copy(self.x, sv._saved_positions)
+        wp.copy(sv.gradient, sv._saved_gradient)
+        self.energy, self.watchdog = self.watchdog.energy, None
+        self.report.watchdog_restores += 1
+
+    def newton_step(self, newton: int, gnorm: float):
+        """Newton direction and step length at x: ((alpha, trial energy, tentative), slope), the
+        trial point in the solver's trial arrays. The step is None when the watchdog's full step
+        is inadmissible. Regularizes the Hessian until the line search accepts a step, else fails."""
+        opt, sv, m = self.options, self.solver, self.solver.model
+        sv.assemble_hessian(self.x, self.tf)
+        wp.launch(linalg.negate_to, dim=m.node_count, inputs=[sv.gradient], outputs=[sv.rhs], device=m.device)
+        self.forcing = opt.forcing_term(self.report.residuals, self.forcing, self.tolerance)
+        for _regularization in range(opt.max_regularizations + 1):
+            slope = self.descent_direction()
+            if self.watchdog is not None:
+                trial_energy, valid = sv._trial(self.x, self.tf, 1.0)
+                return ((1.0, trial_energy, True) if valid else None), slope
+            tentative = self.watchdog_tries < opt.watchdog_tries
+            step = sv._line_search(self.x, self.tf, self.energy, gnorm, slope, tentative=tentative)
+            if step is not None:
+                return step, slope
+            # Regularize: H + shift I, shift growing from 1e-4 of the mean diagonal stiffness.
+            self.shift = max(10.0 * self.shift, 1e-4 * sv._mean_diagonal())
+            self.report.regularizations += 1
+            sv.shift.fill_(self.shift)
+            sv._update_preconditioner()
+        self.fail(f"line search found no admissible step at Newton iteration {newton} (|g| = {gnorm:.3e} uN)")
+
+    def descent_direction(self) -> float:
+        """The Newton direction into the solver's direction by PCG; returns the slope g . d (pJ)."""
+        sv, report = self.solver, self.report
+        its, negative = sv.solve_linear(sv.rhs, self.forcing)
+        report.cg_iterations += its
+        report.negative_curvature += int(negative)
+        slope = sv.dot(sv.gradient, sv.direction)
+        if not slope < 0.0:
+            # Not a descent direction (possible with an indefinite Hessian): use M^-1 (-g).
+            sv._precondition(sv.rhs, sv.direction)
+            slope = sv.dot(sv.gradient, sv.direction)
+        return slope
+
+    def accept(self, step: tuple[float, float, bool], slope: float) -> None:
+        """Move x to the trial point; the watchdog's bookkeeping; the shift decays."""
+        opt, sv, report = self.options, self.solver, self.report
+        alpha, trial_energy, tentative = step
+        if tentative and self.watchdog is None:
+            # Full step without sufficient decrease (typical of a first step with large rotations:
+            # the linearized motion stretches the material): keep the point, take up to
+            # watchdog_steps full Newton steps, and come back here unless they end lower.
+            wp.copy(sv._saved_positions, self.x)
+            wp.copy(sv._saved_gradient, sv.gradient)
+            self.watchdog = _Watchdog(energy=self.energy, slope=slope)
+            self.watchdog_tries += 1
+        report.step_lengths.append(alpha)
+        wp.copy(self.x, sv.trial)
+        sv.gradient, sv.trial_gradient = sv.trial_gradient, sv.gradient
+        self.energy = trial_energy
+        if (watchdog := self.watchdog) is not None:
+            watchdog.steps += 1
+            if self.energy <= watchdog.energy + opt.armijo * watchdog.slope:
+                self.watchdog = None  # sufficient decrease over the saved point: keep going from here
+                report.watchdog_kept += 1
+            elif watchdog.steps >= opt.watchdog_steps:
+                self.restore_saved()
+        if self.shift > 0.0:
+            self.shift *= 0.1 if self.shift > 1e-12 else 0.0
+            sv.shift.fill_(self.shift)
