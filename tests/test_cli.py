@@ -15,7 +15,7 @@ import warp as wp
 
 from lcewarp import cli, preflight
 from lcewarp.record.hdf5 import create_file
-from lcewarp.scene import load_scene
+from lcewarp.scene import is_sweep, load_scene, read_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 NO_CUDA_DRIVER = wp.get_cuda_device_count() == 0 and wp.get_cuda_driver_version() is None
@@ -60,11 +60,11 @@ def test_check_reports_every_file_and_fails_if_any_fails(tmp_path, capsys):
     garbage.write_bytes(bytes(range(256)) * 8)
     typo = write(tmp_path, "typo.toml", "[simulaton]\n" + POST)
     missing = tmp_path / "missing.toml"
-    sweep = ROOT / "scenes" / "sweeps" / "temperature.toml"
+    sweep = ROOT / "scenes" / "paper" / "fig3g-temperature.toml"
     status, out, err = run_cli(["check", garbage, good, typo, missing, sweep], capsys)
     assert status == 2
     assert f"{good}: ok: scene small" in out
-    assert f"{sweep}: ok: sweep temperature, 3 run(s)" in out
+    assert f"{sweep}: ok: sweep fig3g-temperature, 6 run(s)" in out
     assert "5 file(s) checked: 2 ok, 3 failed" in out
     lines = err.strip().splitlines()
     assert len(lines) == 3  # one line per bad file, each naming it
@@ -79,7 +79,7 @@ def test_check_accepts_every_shipped_scene_and_sweep(capsys):
     status, out, err = run_cli(["check", *files], capsys)
     assert status == 0, err
     assert f"{len(files)} file(s) checked: {len(files)} ok, 0 failed" in out
-    assert out.count(": ok: sweep ") == len(list((ROOT / "scenes" / "sweeps").glob("*.toml")))
+    assert out.count(": ok: sweep ") == sum(is_sweep(read_toml(p)) for p in files)
     status, _, err = run_cli(["check", *(ROOT / "scenes" / "hard" / "invalid").glob("*.toml")], capsys)
     assert status == 2 and "lights[0]" in err
 
@@ -95,7 +95,7 @@ def test_the_plan_counts_hexes_nodes_dofs_steps_and_frames(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "name", ["default.toml", "circular-post.toml", "pentagon-post.toml", "arrays/pair-45um.toml", "shapes/t-shape.toml"]
+    "name", ["default.toml", "circular-post.toml", "pentagon-post.toml", "paper/fig4a-base.toml", "paper/fig5-t.toml"]
 )
 def test_estimates_match_the_built_mesh(name):
     from lcewarp.geometry import build_hex_mesh

@@ -4,13 +4,13 @@ from pathlib import Path
 
 import pytest
 
-from lcewarp.scene import SceneError, load_scene, scene_to_toml
+from lcewarp.scene import SceneError, is_sweep, load_scene, read_toml, scene_to_toml
 
-# Every scene file (sweep tables under scenes/sweeps are not scenes: tests/test_sweep.py checks them).
+# Every scene file (sweep files, with a [sweep] table, are not scenes: tests/test_sweep.py checks them).
 SCENES = sorted(
     p
     for p in (Path(__file__).resolve().parents[1] / "scenes").rglob("*.toml")
-    if "sweeps" not in p.parts and "invalid" not in p.parts
+    if "invalid" not in p.parts and not is_sweep(read_toml(p))
 )
 
 

@@ -466,8 +466,8 @@ def test_cli_dry_run_lists_the_runs_and_a_finished_sweep_reports_reuse(finished,
 def test_shipped_sweeps_expand_to_the_study_series():
     from pathlib import Path
 
-    folder = Path(__file__).resolve().parents[1] / "scenes" / "sweeps"
-    intensity = load_sweep(folder / "intensity-series.toml")
+    scenes = Path(__file__).resolve().parents[1] / "scenes"
+    intensity = load_sweep(scenes / "paper" / "fig3d-intensities.toml")
     assert [r.values["lights.0.intensity"] for r in intensity.runs] == [
         1.0,
         2.5,
@@ -482,9 +482,10 @@ def test_shipped_sweeps_expand_to_the_study_series():
         103.8,
         115.0,
     ]
-    assert intensity.runs[5].name == "intensity-series__lights.0.intensity_15.8"
-    assert intensity.scene_path.name == "intensity-series.toml"
-    tilt = load_sweep(folder / "director-tilt.toml")
+    assert intensity.runs[5].name == "fig3d-intensities__lights.0.intensity_15.8"
+    assert intensity.scene_path.name == "fig3d-base.toml"
+    tilt = load_sweep(scenes / "sweeps" / "director-tilt.toml")
     assert [r.name for r in tilt.runs] == [f"director-tilt__theta{t}deg" for t in ("45.0", "52.0", "55.0", "60.0")]
-    temperature = load_sweep(folder / "temperature.toml")
-    assert [r.values["simulation.temperature"] for r in temperature.runs] == [65.0, 85.0, 105.0]
+    temperature = load_sweep(scenes / "paper" / "fig3g-temperature.toml")
+    # A grid of the temperatures by two tilts: each temperature twice, in the order written.
+    assert [r.values["simulation.temperature"] for r in temperature.runs][::2] == [65.0, 85.0, 105.0]
