@@ -1,6 +1,6 @@
 """Running a scene: one time loop over the scene's engine, frames recorded as they are made.
 
-    result = lcewarp.run("scenes/fig3a-dancing.toml")          # files under output.dir
+    result = lcewarp.run("scenes/paper/fig3ab-dancing.toml")          # files under output.dir
     result = lcewarp.run(scene_dict, write_files=False)       # arrays only, nothing on disk
 
 :func:`run` builds the engine of the scene's model (:mod:`lcewarp.engine`: finite elements,

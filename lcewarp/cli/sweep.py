@@ -1,8 +1,8 @@
 """``lcewarp sweep SWEEP.toml``: run a parameter sweep on dask.distributed (see :mod:`lcewarp.sweep`).
 
-    lcewarp sweep scenes/sweeps/intensity-series.toml                      # LocalCluster on this machine
-    lcewarp sweep scenes/sweeps/intensity-series.toml --scheduler tcp://head:8786   # an existing cluster
-    lcewarp sweep scenes/sweeps/intensity-series.toml --dry-run            # list the runs, run nothing
+    lcewarp sweep scenes/paper/fig3d-intensities.toml                      # LocalCluster on this machine
+    lcewarp sweep scenes/paper/fig3d-intensities.toml --scheduler tcp://head:8786   # an existing cluster
+    lcewarp sweep scenes/paper/fig3d-intensities.toml --dry-run            # list the runs, run nothing
 
 :func:`register` adds the sub-command to the ``lcewarp`` parser.
 """

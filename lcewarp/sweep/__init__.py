@@ -3,8 +3,8 @@ dask.distributed (a LocalCluster on this machine, or an existing cluster).
 
 A sweep file (TOML) names a scene and the values to vary, as ``--set``-style dotted keys::
 
-    scene = "../intensity-series.toml"        # relative to this sweep file
-    name = "intensity-series"                 # optional; default: the sweep file's stem
+    scene = "fig3d-base.toml"                 # relative to this sweep file
+    name = "fig3d-intensities"                # optional; default: the sweep file's stem
 
     [sweep]
     mode = "grid"                             # "grid": every combination; "list": row k of every key
@@ -15,7 +15,7 @@ A sweep file (TOML) names a scene and the values to vary, as ``--set``-style dot
     "lights.0.intensity" = [1.0, 2.5, 4.8]    # mW/cm^2
 
     [output]
-    dir = "results/intensity-series"          # optional; default results/<name> (from the cwd)
+    dir = "results/fig3d-intensities"         # optional; default results/<name> (from the cwd)
 
 Every run is the scene with the fixed overrides, then its parameter values, then
 ``simulation.name=<run name>``; it writes ``<dir>/<run name>/<run name>.h5`` (and whatever the
