@@ -167,6 +167,7 @@ def build(scene: Scene, device: str | None = None) -> FiniteElementEngine:
     from lcewarp.geometry import build_hex_mesh
     from lcewarp.geometry.build import structures_from_scene
     from lcewarp.light import scene_lights
+    from lcewarp.material import Material
     from lcewarp.model import Model
     from lcewarp.preflight import check_memory, estimated_hexes
     from lcewarp.simulation import Simulation
@@ -181,22 +182,11 @@ def build(scene: Scene, device: str | None = None) -> FiniteElementEngine:
         raise SceneError(str(err)) from None
     check_memory(sum(int(s.cells.sum()) for s in structures), device)
     mesh = build_hex_mesh(structures)
-    model = Model(mesh, stage_material(scene), device=device)
+    model = Model(mesh, Material.of_scene(scene), device=device)
     lights = scene_lights(scene)
     plan = plan_effects(scene, mesh, *structure_geometry(mesh))
     simulation = Simulation(model, lights, scene.simulation, plan.effects())
     return FiniteElementEngine(scene, mesh, model, simulation, lights, names, rest_centers, plan.decisions)
-
-
-def stage_material(scene: Scene):
-    """The scene's material at its stage temperature (the schedule's start): mu softened as
-    [material] softening says (:meth:`lcewarp.material.Material.at_temperature`)."""
-    from lcewarp.effects import temperature_at
-    from lcewarp.material import Material
-
-    sim = scene.simulation
-    start = temperature_at(sim.temperature_schedule, sim.temperature, 0.0)
-    return Material.from_section(scene.material).at_temperature(start)
 
 
 def _resolve(resolve_device, device: str) -> str:

@@ -126,6 +126,17 @@ class Material:
         names = ("kappa", "mu", "Im", "alpha_ratio", "beta", "beer_length", "tau", "tau_reference", "softening")
         return cls(nematic_coupling=section.nematic_coupling, **{name: getattr(section, name) for name in names})
 
+    @classmethod
+    def of_scene(cls, scene) -> Material:
+        """The scene's material at its stage temperature (a schedule's start): mu softened as
+        [material] softening says (:meth:`at_temperature`)."""
+        from lcewarp.effects import temperature_at
+
+        sim = scene.simulation
+        return cls.from_section(scene.material).at_temperature(
+            temperature_at(sim.temperature_schedule, sim.temperature, 0.0)
+        )
+
     def shear_modulus(self, temperature: float = REFERENCE_TEMPERATURE) -> float:
         """mu(T), MPa, at a stage temperature (degC)."""
         return self.mu * math.exp(-self.softening * (temperature - REFERENCE_TEMPERATURE))

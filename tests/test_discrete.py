@@ -11,7 +11,8 @@ import pytest
 import lcewarp
 from lcewarp.light import DirectionalLight
 from lcewarp.reduced import PostArray
-from lcewarp.reduced.discrete import DiscreteModel, active_half_width, cylinder_surface, gauss_tables
+from lcewarp.reduced.discrete import DiscreteModel, active_half_width, gauss_tables
+from lcewarp.reduced.discrete_engine import cylinder_surface
 
 EXC, TAU = 1e-4, 120.0  # Gamma per mW/cm^2 (1/s), tau (s): the scene defaults
 

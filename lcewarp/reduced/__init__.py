@@ -168,18 +168,18 @@ class ReducedEngine:
 def build_reduced(scene, device: str | None = None) -> ReducedEngine:
     """The engine of a scene with simulation.model = "analytic" or "discrete" (device: the
     resolved Warp device of the discrete model; the analytic model runs in numpy)."""
-    from lcewarp.engine import stage_material
     from lcewarp.light import scene_lights
+    from lcewarp.material import Material
     from lcewarp.scene import SceneError
 
     model = scene.simulation.model
-    posts, lights, material = scene_posts(scene), scene_lights(scene), stage_material(scene)
+    posts, lights, material = scene_posts(scene), scene_lights(scene), Material.of_scene(scene)
     if model == "analytic":
         from lcewarp.reduced.analytic import AnalyticEngine
 
         return ReducedEngine(scene, AnalyticEngine(scene, posts, lights, material), posts, lights, "cpu (numpy)")
     if model == "discrete":
-        from lcewarp.reduced.discrete import DiscreteEngine
+        from lcewarp.reduced.discrete_engine import DiscreteEngine
 
         return ReducedEngine(scene, DiscreteEngine(scene, posts, lights, material, device), posts, lights, device)
     raise SceneError(f"simulation.model = {model!r} is not a reduced model")

@@ -39,13 +39,14 @@ from lcewarp.tracking.comparison import (
     compare_trajectories,
     fit_time_scale,
     golden_section_minimize,
+    plot_comparison,
 )
 from lcewarp.tracking.errors import MissingTrackDependency, TrackingInputError
 from lcewarp.tracking.frames import IMAGE_SUFFIXES, VIDEO_SUFFIXES, iter_frames, to_grayscale
 from lcewarp.tracking.hdf5 import Trajectory, lcewarp_version, read_trajectory_h5, write_track_h5
 from lcewarp.tracking.identity import track_posts, track_source
 from lcewarp.tracking.illumination import correct_illumination, robust_noise_sigma
-from lcewarp.tracking.plots import plot_comparison, plot_track
+from lcewarp.tracking.plots import plot_track
 from lcewarp.tracking.result import (
     FIT_FAILED,
     LOST_REASONS,

@@ -12,7 +12,7 @@ import numpy as np
 
 from lcewarp.tracking.errors import TrackingInputError
 from lcewarp.tracking.hdf5 import Trajectory, read_trajectory_h5
-from lcewarp.tracking.plots import plot_comparison
+from lcewarp.tracking.plots import new_figure
 
 
 def _sim_at(sim: Trajectory, sim_post: int, times_s: np.ndarray) -> np.ndarray:
@@ -249,3 +249,35 @@ def compare_files(
     if plot_path is not None:
         plot_comparison(sim, exp, result, plot_path)
     return result
+
+
+def plot_comparison(sim: Trajectory, exp: Trajectory, result: ComparisonResult, path: str | Path) -> Path:
+    """Overlay simulated (lines, time rescaled by k) and tracked (dots) tips vs experiment time (s)."""
+    path = Path(path)
+    n_pairs = len(result.pairs)
+    figure = new_figure(11, 3.2 * n_pairs)
+    axes = np.atleast_2d(figure.subplots(n_pairs, 2, squeeze=False))
+    k = result.time_scale
+    for row, ((sim_post, exp_post), entry) in enumerate(zip(result.pairs, result.per_pair)):
+        ax_time, ax_path = axes[row]
+        sim_time_as_exp = sim.time * k
+        for axis_index, name in enumerate("xy"):
+            colour = f"C{axis_index}"
+            ax_time.plot(
+                sim_time_as_exp, sim.tip_xy[:, sim_post, axis_index], "-", color=colour, lw=1.2, label=f"sim {name}"
+            )
+            ax_time.plot(exp.time, exp.tip_xy[:, exp_post, axis_index], ".", color=colour, ms=3, label=f"track {name}")
+        ax_time.set(
+            xlabel=f"experiment time (s)  [sim time x {k:.4g}]",
+            ylabel="tip (um)",
+            title=f"sim post {sim_post} vs tracked post {exp_post}: RMS {entry['rms_um']:.3g} um",
+        )
+        ax_path.plot(sim.tip_xy[:, sim_post, 0], sim.tip_xy[:, sim_post, 1], "-", color="C3", lw=1.2, label="sim")
+        ax_path.plot(exp.tip_xy[:, exp_post, 0], exp.tip_xy[:, exp_post, 1], ".", color="k", ms=3, label="track")
+        ax_path.set(xlabel="tip x (um)", ylabel="tip y (um)", title="tip path (top view)")
+        ax_path.set_aspect("equal", adjustable="datalim")
+        for axis in (ax_time, ax_path):
+            axis.grid(True, alpha=0.3)
+            axis.legend(fontsize=7)
+    figure.savefig(path)
+    return path
