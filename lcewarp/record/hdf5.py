@@ -160,12 +160,14 @@ class ResultWriter:
         }
         series.update({f"fields/{n}": ((N, *FIELD_SHAPES[n]), np.float64) for n in h.fields})
         for name, (shape, dtype) in series.items():
+            # A scene without lights has (T, 0) light_on: HDF5 chunks need positive sizes, and a
+            # chunk may not exceed a fixed maximum, so an empty axis is left unlimited.
             f.create_dataset(
                 name,
                 shape=(0, *shape),
-                maxshape=(None, *shape),
+                maxshape=(None, *(s if s else None for s in shape)),
                 dtype=dtype,
-                chunks=_chunk(shape, np.dtype(dtype).itemsize),
+                chunks=tuple(max(1, c) for c in _chunk(shape, np.dtype(dtype).itemsize)),
                 compression="gzip" if shape else None,
                 compression_opts=1 if shape else None,
                 shuffle=bool(shape),
