@@ -94,7 +94,7 @@ def reproduce(
         if panel.id not in plans:
             done[panel.id] = _finished(panel, scenes_dir, out_dir, voxel, overrides)
     figures = figure_dir(Path(report)) if report is not None else out_dir / "figures"
-    reports = [_panel_report(panel, done[panel.id], figures, panel.id in plans) for panel in PANELS.values()]
+    reports = [_panel_report(panel, done[panel.id], figures, voxel) for panel in PANELS.values()]
     result = Report(
         panels=reports,
         started=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
@@ -151,10 +151,11 @@ def _finished(panel, scenes_dir: Path, out_dir: Path, voxel, overrides) -> list 
     return runs if runs and all(r is not None for r in runs) else None
 
 
-def _panel_report(panel, runs: list | None, figures: Path, chosen: bool) -> PanelReport:
+def _panel_report(panel, runs: list | None, figures: Path, voxel: float | None) -> PanelReport:
     """Measures, criteria, verdict and figure of a panel's runs (or why there are none)."""
     if runs is None:
-        return PanelReport(panel, reason="not chosen, and no complete results on disk" if not chosen else "no runs")
+        command = f"lcewarp reproduce {panel.id}" + (f" --voxel {voxel:g}" if voxel else "")
+        return PanelReport(panel, reason=f"no complete results on disk: `{command}` runs it")
     failed = [r for r in runs if r.result is None]
     if failed:
         return PanelReport(panel, runs, reason=f"run {failed[0].name} {failed[0].status}")
