@@ -26,6 +26,7 @@ PANELS = {
     "fig3h": ("Fig. 3h", ["fig3h-onoff.toml", "fig3h-base.toml", "fig3h-cycling-100x.toml"]),
     "fig4a": ("Fig. 4a", ["fig4a-pairs.toml", "fig4a-base.toml"]),
     "fig4b": ("Fig. 4b", ["fig4b-string.toml"]),
+    "fig4b-seeded": ("Fig. 4b", ["fig4b-string-seeded.toml"]),
     "supp29": ("Supp. Fig. 29", ["supp29-delta.toml", "supp29-base.toml"]),
     "fig4c": ("Fig. 4c", ["fig4c-square-nearest.toml", "fig4c-square-diagonal.toml"]),
     "fig4d": ("Fig. 4d", ["fig4d-radial.toml"]),

@@ -30,6 +30,7 @@ PLAN = {
     "fig3h": ["fig3h-onoff.toml", "fig3h-cycling-100x.toml"],
     "fig4a": ["fig4a-pairs.toml"],
     "fig4b": ["fig4b-string.toml"],
+    "fig4b-seeded": ["fig4b-string-seeded.toml"],
     "supp29": ["supp29-delta.toml"],
     "fig4c": ["fig4c-square-nearest.toml", "fig4c-square-diagonal.toml"],
     "fig4d": ["fig4d-radial.toml"],

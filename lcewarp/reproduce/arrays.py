@@ -458,6 +458,16 @@ PANELS = [
         _string_plot(lambda r: "delta 0", "Fig. 4b: a string of z posts at 78 um"),
     ),
     Panel(
+        "fig4b-seeded",
+        "Fig. 4b, seeded",
+        ("fig4b-string-seeded.toml",),
+        "The string of Fig. 4b with its first shadowed post 2 um off the axis: the paper's undulating line, each "
+        "shadowed post deflected out of the string's plane to the side opposite the one before it.",
+        measure_string,
+        checks_string,
+        _string_plot(lambda r: "post 1 seeded 2 um off the axis", "Fig. 4b: the string with a seed"),
+    ),
+    Panel(
         "supp29",
         "Supp. Fig. 29",
         ("supp29-delta.toml",),
