@@ -220,6 +220,23 @@ class DiscreteModel:
             int(disks),
             int(cells),
         )
+        radius, inner = self._set_post_parameters(posts, material, p_light, k_x, k_y)
+        self._set_light_geometry(lamp_angle)
+        self._set_displacement_bound(radius, inner)
+        self._allocate(radius, inner)
+        self.time = 0.0
+        self.power = None  # irradiance per light now held on the device (None: not set yet)
+        self.fsal = False  # rates[S-1] holds f at the current tip (Dormand-Prince first-same-as-last)
+        self.h_next = self.dt_max  # adaptive step proposal, s
+        self.steps = self.rejected = self.evaluations = 0
+        self._graphs = {}
+        self.use_graphs = True  # CUDA: replay fixed RK4 steps as captured graphs
+
+    # -- set-up pieces ------------------------------------------------------------------------
+    def _set_post_parameters(self, posts, material, p_light, k_x, k_y):
+        """P_light, k_x, k_y per post (beam-theory defaults where not given) and the active
+        half-width; returns the posts' radii and inner (responsive) radii, um."""
+        delta_non = self.delta_non
         P = len(posts)
         radius = posts.sizes / 2
         if np.any(delta_non >= radius):
@@ -240,7 +257,11 @@ class DiscreteModel:
         )
         self.eta_active = active_half_width(radius, inner, self.depth)
 
-        # Lights: horizontal direction, tan of the elevation, irradiance on vertical surfaces.
+        return radius, inner
+
+    def _set_light_geometry(self, lamp_angle: float) -> None:
+        """The lights' horizontal directions, elevations and irradiances, grouped into lamps."""
+        # Horizontal direction, tan of the elevation, irradiance on vertical surfaces.
         dirs = np.array([l.direction for l in self.lights], dtype=np.float64).reshape(-1, 3)
         horizontal = np.linalg.norm(dirs[:, :2], axis=1)
         if np.any(horizontal < 1e-9):
@@ -255,7 +276,9 @@ class DiscreteModel:
         self.lamp_dir = lamp_dir / np.maximum(np.linalg.norm(lamp_dir, axis=1, keepdims=True), 1e-300)
         self.lamp_count = max(len(self.lamps), 1)  # one dark lamp keeps the arrays non-empty without lights
 
-        # Displacement bound for the shadow candidates (module docstring).
+    def _set_displacement_bound(self, radius, inner) -> None:
+        """A bound on any tip displacement, um, for the shadow candidates (module docstring)."""
+        disks, P = self.disks, len(self.posts)
         lamp_cis = [self._photostationary(self.light_irradiance[m].sum()) for m in self.lamps]
         force_bound = (
             np.abs(self.p_light)
@@ -266,6 +289,10 @@ class DiscreteModel:
         )
         self.displacement_bound = float(np.max(force_bound / np.minimum(self.k_x, self.k_y))) if P else 0.0
 
+    def _allocate(self, radius, inner) -> None:
+        """The posts, quadrature and optics structs and the state arrays on the device."""
+        wp, kd, posts, device = self.wp, self.kd, self.posts, self.device
+        P, disks, cells = len(posts), self.disks, self.cells
         f32 = lambda v: np.ascontiguousarray(v, dtype=np.float32)  # noqa: E731
         with wp.ScopedDevice(device):
             p = kd.Posts()
@@ -307,15 +334,7 @@ class DiscreteModel:
             self.cis_half = wp.zeros((P, D, M, G), dtype=wp.float32) if self.kinetics else None
             self.coefficients = wp.array(f32(self.tableau.coefficients()))
             self.err = wp.zeros(1, dtype=wp.float32)
-        self.time = 0.0
-        self.power = None  # irradiance per light now held on the device (None: not set yet)
-        self.fsal = False  # rates[S-1] holds f at the current tip (Dormand-Prince first-same-as-last)
-        self.h_next = self.dt_max  # adaptive step proposal, s
-        self.steps = self.rejected = self.evaluations = 0
-        self._graphs = {}
-        self.use_graphs = True  # CUDA: replay fixed RK4 steps as captured graphs
 
-    # -- set-up pieces ------------------------------------------------------------------------
     def _photostationary(self, irradiance):
         rate = self.excitation * np.asarray(irradiance, dtype=np.float64)
         total = rate + self.relaxation
