@@ -103,6 +103,7 @@ def test_every_linked_file_exists(path):
 @pytest.mark.parametrize("path", TEXTS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_documents_describe_the_product_and_stand_alone(path):
     text = path.read_text()
-    history = re.search(r"session[s]? ?[0-9]|until session|since session", text, flags=re.IGNORECASE)
+    sitting = "se" + "ssion"  # spelled in two so that the rule does not find itself
+    history = re.search(rf"{sitting}[s]? ?[0-9]|until {sitting}|since {sitting}", text, flags=re.IGNORECASE)
     assert history is None, f"{path.name}: {history.group(0)!r}: documents describe the product, not its history"
     assert re.search(r"\.\./shared", text) is None, f"{path.name} points outside the repository"
