@@ -265,7 +265,7 @@ def _plan_self_shadowing(plan: EffectPlan, e, convex, tilts, directions, any_on:
         plan.set(
             "self_shadowing",
             overhang,
-            f"{reach} {math.degrees(elevation):.0f} deg: "
+            f"{reach} {round(math.degrees(elevation)) + 0:d} deg: "
             + ("an upper part can overhang the lower one" if overhang else "no part can overhang another along a ray"),
         )
 
