@@ -83,11 +83,6 @@ class FiniteElementEngine:
         self.top = TopFaces(mesh)
         self.steps = 0
 
-    # Aliases the rest of the package and the tests read a built scene by.
-    @property
-    def names(self) -> list:
-        return self.structure_names
-
     def geometry(self) -> dict:
         mesh = self.mesh
         return dict(

@@ -184,13 +184,7 @@ class Simulation:
         self.model = model
         self.settings = settings
         self.effects = effects
-        self.coupling = settings.coupling
-        self.temperature = settings.temperature
-        self.temperature_schedule = settings.temperature_schedule
-        self.thermal_actuation = effects.thermal_actuation
-        self.relaxation = effects.relaxation
-        self.skip_steady = effects.skip_steady
-        self._order_reference = order_parameter(temperature_at(self.temperature_schedule, self.temperature, 0.0))
+        self._order_reference = order_parameter(self.temperature_now(0.0))
         self.light = LightTransport(
             model,
             lights,
@@ -218,23 +212,23 @@ class Simulation:
         return self.light.lights
 
     def temperature_now(self, t: float) -> float:
-        return temperature_at(self.temperature_schedule, self.temperature, t)
+        return temperature_at(self.settings.temperature_schedule, self.settings.temperature, t)
 
     def _relaxation_time(self, t: float) -> float:
-        if not self.relaxation:
+        if not self.effects.relaxation:
             return math.inf
         return self.model.material.relaxation_time(self.temperature_now(t))
 
     def _order_scale(self, t: float) -> float:
-        if not self.thermal_actuation or self._order_reference <= 0.0:
+        if not self.effects.thermal_actuation or self._order_reference <= 0.0:
             return 1.0
         return order_parameter(self.temperature_now(t)) / self._order_reference
 
     def breakpoints(self, t0: float, t1: float) -> list[float]:
         """Light switching and temperature-schedule times strictly inside (t0, t1)."""
         times = {b for light in self.lights for b in light.breakpoints() if t0 < b < t1}
-        if self.temperature_schedule:
-            times |= {p[0] for p in self.temperature_schedule if t0 < p[0] < t1}
+        if self.settings.temperature_schedule:
+            times |= {p[0] for p in self.settings.temperature_schedule if t0 < p[0] < t1}
         return sorted(times)
 
     def update_light(self, state, t: float | None = None) -> list[int]:
@@ -357,18 +351,18 @@ class Simulation:
             self.flags.split_dt = None  # a light switched: the intensity jump is no step error
         self.flags.lights_were_on = on
         order_scale = self._order_scale(state.time + dt)
-        temperature_changes = self.thermal_actuation and order_scale != self.flags.solved_order_scale
+        temperature_changes = self.effects.thermal_actuation and order_scale != self.flags.solved_order_scale
         if not on:
             settled = self.flags.shape_current and not temperature_changes
-            if settled and not self.relaxation:
+            if settled and not self.effects.relaxation:
                 self.log.steady_skips += 1  # dark, no relaxation: nothing changes
                 return
-            if settled and self.skip_steady and self.flags.max_cis_bound < REST_CIS_TOLERANCE:
+            if settled and self.effects.skip_steady and self.flags.max_cis_bound < REST_CIS_TOLERANCE:
                 self.flags.dark_time += dt  # at rest: defer the (exact) relaxation
                 self.flags.max_cis_bound *= math.exp(-dt / self._relaxation_time(t_mid))
                 self.log.steady_skips += 1
                 return
-            if self.relaxation:
+            if self.effects.relaxation:
                 if not math.isfinite(self.flags.max_cis_bound):
                     self.flags.max_cis_bound = float(1.0 - state.trans_fraction.numpy().min())
                 self._advance_chemistry(state, self._zero_intensity, dt, t_mid)
@@ -378,7 +372,7 @@ class Simulation:
         self.flags.max_cis_bound = math.inf
         self.light.update(state, t_mid)
         self.log.light_updates += 1
-        if self.coupling == "split":
+        if self.settings.coupling == "split":
             self._check_step_error(state)
             wp.copy(self._intensity_previous, state.intensity)
             self.flags.split_dt = dt
