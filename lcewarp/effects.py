@@ -179,11 +179,13 @@ def _plan_switches(plan: EffectPlan, scene, any_on: bool) -> None:
     plan.set(
         "temperature_dependence", arr, "material.tau = 'arrhenius'" if arr else f"tau fixed at {scene.material.tau} s"
     )
+    from lcewarp.material import Material
+
     material = scene.material
-    start = temperature_at(scene.simulation.temperature_schedule, scene.simulation.temperature, 0.0)
+    start = scene.simulation.start_temperature
     softened = material.softening > 0 and start != 60.0
     if softened:
-        mu = material.mu * math.exp(-material.softening * (start - 60.0))
+        mu = Material.from_section(material).shear_modulus(start)
         alpha = "alpha follows it" if material.nematic_coupling == "with_modulus" else "alpha fixed at its 60 C value"
         why = f"mu({start:g} C) = {mu:.3g} MPa (material.softening = {material.softening:g} /degC), {alpha}"
     else:

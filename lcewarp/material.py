@@ -130,12 +130,7 @@ class Material:
     def of_scene(cls, scene) -> Material:
         """The scene's material at its stage temperature (a schedule's start): mu softened as
         [material] softening says (:meth:`at_temperature`)."""
-        from lcewarp.effects import temperature_at
-
-        sim = scene.simulation
-        return cls.from_section(scene.material).at_temperature(
-            temperature_at(sim.temperature_schedule, sim.temperature, 0.0)
-        )
+        return cls.from_section(scene.material).at_temperature(scene.simulation.start_temperature)
 
     def shear_modulus(self, temperature: float = REFERENCE_TEMPERATURE) -> float:
         """mu(T), MPa, at a stage temperature (degC)."""

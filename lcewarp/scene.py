@@ -90,6 +90,13 @@ class SimulationSection(_Section):
         list[tuple[NonNegative, Annotated[float, Strict(), Field(ge=-50, le=250, allow_inf_nan=False)]]] | None
     ) = None
 
+    @property
+    def start_temperature(self) -> float:
+        """The stage temperature at t = 0, degC (the schedule's first value, if there is one)."""
+        from lcewarp.effects import temperature_at
+
+        return temperature_at(self.temperature_schedule, self.temperature, 0.0)
+
     @model_validator(mode="after")
     def _dt_within_duration(self):
         if self.dt > self.duration:
