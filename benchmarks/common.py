@@ -46,6 +46,7 @@ __all__ = [
     "Material",
     "Model",
     "MultigridPreconditioner",
+    "PhaseTimer",
     "PostArray",
     "SolverOptions",
     "State",
@@ -183,27 +184,69 @@ def copy_bandwidth(device: str, megabytes: int = 256) -> float:
     return 2 * n * 8 / timed(lambda: wp.copy(dst, src), device, repeats=10)
 
 
-def instrument_stages(sim) -> dict:
-    """Wrap a Simulation's light update, isomerization and equilibrium solve so that each call
-    adds its synchronized wall seconds to the returned dict (keys light, chemistry, mechanics)."""
-    totals = defaultdict(float)
-    device = sim.model.device
-    parts = [(sim.light, "update", "light"), (sim.chemistry, "advance", "chemistry")]
+class PhaseTimer:
+    """Exclusive synchronized wall time of wrapped methods, by phase name: a call nested in another
+    wrapped call counts to its own phase only. ``totals[phase] = [calls, seconds]``.
+
+    ``wrap(owner, name, phase)`` replaces ``owner.name``: an instance's method, a class's (which
+    then times every instance, those a run builds later included) or a module's function (for the
+    callers that look it up in the module when they run); ``restore()`` undoes them all.
+    """
+
+    def __init__(self, device: str):
+        self.device = device
+        self.totals = defaultdict(lambda: [0, 0.0])
+        self.calls = defaultdict(int)  # every call of a wrapped method, by method name
+        self._stack = []  # [phase, start, seconds spent in nested phases]
+        self._wrapped = []  # (owner, name, original or None where owner only inherited it)
+
+    def wrap(self, owner, name: str, phase: str, within: tuple[str, ...] = ()) -> None:
+        """Time owner.name as `phase`; called inside one of the phases named in `within`, it counts
+        to that phase instead (an energy evaluation inside a line search is the line search's)."""
+        inner = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            self.calls[name] += 1
+            if self._stack and self._stack[-1][0] in within:
+                return inner(*args, **kwargs)
+            wp.synchronize_device(self.device)
+            self._stack.append([phase, time.perf_counter(), 0.0])
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                wp.synchronize_device(self.device)
+                _, t0, nested = self._stack.pop()
+                spent = time.perf_counter() - t0
+                self.totals[phase][0] += 1
+                self.totals[phase][1] += spent - nested
+                if self._stack:
+                    self._stack[-1][2] += spent
+
+        own = vars(owner).get(name) if hasattr(owner, "__dict__") else None
+        self._wrapped.append((owner, name, own))
+        setattr(owner, name, timed)
+
+    def restore(self) -> None:
+        for owner, name, own in reversed(self._wrapped):
+            if own is not None:
+                setattr(owner, name, own)
+            else:
+                delattr(owner, name)  # an instance or subclass falls back to its class's method
+        self._wrapped.clear()
+
+    def seconds(self, phase: str) -> float:
+        return self.totals[phase][1] if phase in self.totals else 0.0
+
+
+def instrument_stages(sim) -> PhaseTimer:
+    """Time a Simulation's light update, isomerization and equilibrium solve (phases light,
+    chemistry, mechanics) with synchronized wall seconds."""
+    timer = PhaseTimer(sim.model.device)
+    timer.wrap(sim.light, "update", "light")
+    timer.wrap(sim.chemistry, "advance", "chemistry")
     if sim.solver is not None:
-        parts.append((sim.solver, "solve", "mechanics"))
-    for obj, method, stage in parts:
-        inner = getattr(obj, method)
-
-        def wrapped(*args, _inner=inner, _stage=stage, **kwargs):
-            wp.synchronize_device(device)
-            t0 = time.perf_counter()
-            out = _inner(*args, **kwargs)
-            wp.synchronize_device(device)
-            totals[_stage] += time.perf_counter() - t0
-            return out
-
-        setattr(obj, method, wrapped)
-    return totals
+        timer.wrap(sim.solver, "solve", "mechanics")
+    return timer
 
 
 # Benchmark scenes ---------------------------------------------------------------------------------

@@ -317,41 +317,45 @@ def _hull_2d(points: np.ndarray) -> np.ndarray:
 def structure_geometry(mesh) -> tuple[list[bool], list[tuple[float, float]]]:
     """Per structure: whether it is convex at rest (a vertical prism whose voxel section holds
     every cell centre inside its convex hull), and (size, height) um (smaller horizontal extent,
-    vertical extent) for the tilt bound."""
+    vertical extent) for the tilt bound. The convexity of one cell layout is worked out once
+    (the posts of an array share theirs)."""
     centres = mesh.rest_positions[mesh.hexes].mean(axis=1)
-    convex, dims = [], []
+    convex, dims, layouts = [], [], {}
     for s in range(mesh.structure_count):
         c = centres[mesh.element_offsets[s] : mesh.element_offsets[s + 1]]
-        v = float(mesh.voxel_sizes[s])
-        ijk = np.round((c - c.min(axis=0)) / v).astype(np.int64)
-        lo, hi = (
-            mesh.rest_positions[mesh.structure_of_node == s].min(axis=0),
-            mesh.rest_positions[mesh.structure_of_node == s].max(axis=0),
-        )
+        ijk = np.round((c - c.min(axis=0)) / float(mesh.voxel_sizes[s])).astype(np.int64)
+        nodes = mesh.rest_positions[mesh.node_offsets[s] : mesh.node_offsets[s + 1]]
+        lo, hi = nodes.min(axis=0), nodes.max(axis=0)
         dims.append((float(min(hi[0] - lo[0], hi[1] - lo[1])), float(hi[2] - lo[2])))
-        layers = np.unique(ijk[:, 2])
-        section = {tuple(x) for x in ijk[ijk[:, 2] == layers[0]][:, :2]}
-        prism = all({tuple(x) for x in ijk[ijk[:, 2] == k][:, :2]} == section for k in layers)
-        if not prism:
-            convex.append(False)
-            continue
-        sec = np.array(sorted(section), dtype=np.float64)
-        hull = _hull_2d(sec)
-        if len(hull) < 3:
-            convex.append(True)
-            continue
-        gi, gj = np.meshgrid(
-            np.arange(sec[:, 0].min(), sec[:, 0].max() + 1),
-            np.arange(sec[:, 1].min(), sec[:, 1].max() + 1),
-            indexing="ij",
-        )
-        grid = np.stack([gi.ravel(), gj.ravel()], axis=1)
-        edges = np.roll(hull, -1, axis=0) - hull
-        inside = np.all(
-            edges[None, :, 0] * (grid[:, None, 1] - hull[None, :, 1])
-            - edges[None, :, 1] * (grid[:, None, 0] - hull[None, :, 0])
-            >= -1e-9,
-            axis=1,
-        )
-        convex.append(int(inside.sum()) == len(sec))
+        key = (ijk.shape, ijk.tobytes())
+        if key not in layouts:
+            layouts[key] = _convex_prism(ijk)
+        convex.append(layouts[key])
     return convex, dims
+
+
+def _convex_prism(ijk: np.ndarray) -> bool:
+    """Whether cells at integer positions ijk (n, 3) form a vertical prism whose section holds
+    every lattice point inside its convex hull."""
+    layers = np.unique(ijk[:, 2])
+    section = {tuple(x) for x in ijk[ijk[:, 2] == layers[0]][:, :2]}
+    if not all({tuple(x) for x in ijk[ijk[:, 2] == k][:, :2]} == section for k in layers):
+        return False
+    sec = np.array(sorted(section), dtype=np.float64)
+    hull = _hull_2d(sec)
+    if len(hull) < 3:
+        return True
+    gi, gj = np.meshgrid(
+        np.arange(sec[:, 0].min(), sec[:, 0].max() + 1),
+        np.arange(sec[:, 1].min(), sec[:, 1].max() + 1),
+        indexing="ij",
+    )
+    grid = np.stack([gi.ravel(), gj.ravel()], axis=1)
+    edges = np.roll(hull, -1, axis=0) - hull
+    inside = np.all(
+        edges[None, :, 0] * (grid[:, None, 1] - hull[None, :, 1])
+        - edges[None, :, 1] * (grid[:, None, 0] - hull[None, :, 0])
+        >= -1e-9,
+        axis=1,
+    )
+    return int(inside.sum()) == len(sec)

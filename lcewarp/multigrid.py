@@ -50,88 +50,122 @@ def structure_cells(mesh, s: int):
 def coarsen(mesh, fixed: np.ndarray):
     """Coarse HexMesh (voxel x 2), its constrained components, the prolongation (parents
     (N_fine, 8) coarse node indices, weights (N_fine, 8)), and the fine elements of every coarse
-    cell (children (E_coarse, 8): the fine hex in the octant at local corner o, or -1)."""
-    structures, fine_ijk = [], []
+    cell (children (E_coarse, 8): the fine hex in the octant at local corner o, or -1).
+
+    Structures are coarsened one by one (they share no nodes), each distinct one once: the posts
+    of an array share their cells, constraints and numbering."""
+    structures, local, cache = [], [], {}
     for s in range(mesh.structure_count):
         cells, origin, v, ijk = structure_cells(mesh, s)
-        shape = (np.array(cells.shape) + 1) // 2
-        coarse = np.zeros(shape, dtype=bool)
-        coarse[ijk[:, 0] // 2, ijk[:, 1] // 2, ijk[:, 2] // 2] = True
-        d = mesh.director[mesh.element_offsets[s]]
-        structures.append(
-            StructureCells(coarse, origin, 2 * v, d, clamp="none", name=mesh.names[s] if mesh.names else f"s{s}")
-        )
-        fine_ijk.append(ijk)
-    cmesh = build_hex_mesh(structures)
-    N = mesh.node_count
-    parents = np.full((N, 8), -1, dtype=np.int32)
-    weights = np.zeros((N, 8), dtype=np.float64)
-    cfixed = np.zeros((cmesh.node_count, 3), dtype=bool)
-    children = np.full((cmesh.element_count, 8), -1, dtype=np.int32)
-    octant_of_bits = np.zeros(8, dtype=np.int64)
-    octant_of_bits[HEX_CORNERS @ np.array([1, 2, 4])] = np.arange(8)
-    for s in range(mesh.structure_count):
-        cells_c = structures[s].cells
-        e0c = cmesh.element_offsets[s]
-        lookup = np.full(cells_c.size, -1, dtype=np.int64)
-        cijk = np.argwhere(cells_c)  # same C order as build_hex_mesh's hexes
-        lookup[np.ravel_multi_index(cijk.T, cells_c.shape)] = np.arange(len(cijk)) + e0c
         n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
         e0, e1 = mesh.element_offsets[s], mesh.element_offsets[s + 1]
-        ijk = fine_ijk[s]
-        children[
-            lookup[np.ravel_multi_index((ijk // 2).T, cells_c.shape)], octant_of_bits[(ijk % 2) @ np.array([1, 2, 4])]
-        ] = np.arange(e0, e1)
-        # Parent coarse cell of each fine node: that of the first fine hex it belongs to.
-        owner = np.full(n1 - n0, -1, dtype=np.int64)
-        nodes = mesh.hexes[e0:e1].reshape(-1) - n0
-        owner[nodes[::-1]] = np.repeat(np.arange(e1 - e0), 8)[::-1]
-        parent_cell = fine_ijk[s][owner] // 2
-        ch = lookup[np.ravel_multi_index(parent_cell.T, cells_c.shape)]
-        corners = cmesh.hexes[ch]  # (n, 8)
-        c0 = cmesh.rest_positions[corners[:, 0]]
-        # Fine nodes sit at 0, 1/2 or 1 of a coarse cell: snap, so that far corners get an exact
-        # zero weight (round-off "1e-16" weights would fill the Galerkin products in).
-        xi = np.round(2.0 * (mesh.rest_positions[n0:n1] - c0) / structures[s].voxel) / 2.0
-        w = np.prod(np.where(HEX_CORNERS[None, :, :] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
-        parents[n0:n1] = corners
-        weights[n0:n1] = w
-        # A coarse component is constrained where it coincides with a constrained fine node, and
-        # on the base plane of a base-clamped structure (its overhanging base nodes too).
-        fine_fixed = fixed[n0:n1]
-        zmin = mesh.rest_positions[n0:n1, 2].min()
-        base = np.isclose(mesh.rest_positions[n0:n1, 2], zmin)
-        base_clamped = fine_fixed[base].all() and not fine_fixed[~base].any()
+        hexes = mesh.hexes[e0:e1] - n0
+        key = (v, cells.shape, ijk.tobytes(), fixed[n0:n1].tobytes(), hexes.tobytes())
+        if key not in cache:
+            cache[key] = _coarsen_structure(cells, ijk, hexes, mesh.rest_positions[n0:n1] - origin, fixed[n0:n1], v)
+        d = mesh.director[e0]
+        structures.append(
+            StructureCells(cache[key][0], origin, 2 * v, d, clamp="none", name=mesh.names[s] if mesh.names else f"s{s}")
+        )
+        local.append(cache[key])
+    cmesh = build_hex_mesh(structures)
+    parents = np.empty((mesh.node_count, 8), dtype=np.int32)
+    weights = np.empty((mesh.node_count, 8), dtype=np.float64)
+    cfixed = np.empty((cmesh.node_count, 3), dtype=bool)
+    children = np.empty((cmesh.element_count, 8), dtype=np.int32)
+    for s, (_, s_children, s_parents, s_weights, s_cfixed) in enumerate(local):
+        n0, n1 = mesh.node_offsets[s], mesh.node_offsets[s + 1]
         cn0, cn1 = cmesh.node_offsets[s], cmesh.node_offsets[s + 1]
-        if base_clamped:
-            cfixed[cn0:cn1][np.isclose(cmesh.rest_positions[cn0:cn1, 2], zmin)] = True
-        exact = np.isclose(w, 1.0)
-        rows, cols = np.nonzero(exact)
-        cfixed[corners[rows, cols]] |= fine_fixed[rows]
-    # Coarse nodes no fine node interpolates from (beyond the fine body) carry no stiffness in
-    # the Galerkin operator: constrain them so every coarse operator stays invertible.
-    referenced = np.zeros(cmesh.node_count, dtype=bool)
-    referenced[parents[weights > 1e-12]] = True
-    cfixed[~referenced] = True
+        ce0, ce1 = cmesh.element_offsets[s], cmesh.element_offsets[s + 1]
+        parents[n0:n1] = s_parents + cn0
+        weights[n0:n1] = s_weights
+        cfixed[cn0:cn1] = s_cfixed
+        children[ce0:ce1] = np.where(s_children >= 0, s_children + mesh.element_offsets[s], -1)
     return cmesh, cfixed, parents, weights, children
 
 
-def transpose_blocks(row_length: np.ndarray, columns: np.ndarray) -> np.ndarray:
+def _coarsen_structure(cells, ijk, hexes, rest, fixed, v: float):
+    """coarsen() of one structure, in its own numbering: its coarse cells, children (E_c, 8) fine
+    elements, parents (n, 8) coarse nodes, weights (n, 8), the coarse constrained components.
+    rest: its rest positions from its lower corner, um; fixed (n, 3); hexes (E, 8) local."""
+    shape = (np.array(cells.shape) + 1) // 2
+    coarse = np.zeros(shape, dtype=bool)
+    coarse[ijk[:, 0] // 2, ijk[:, 1] // 2, ijk[:, 2] // 2] = True
+    cmesh = build_hex_mesh([StructureCells(coarse, np.zeros(3), 2 * v, np.array([0.0, 0.0, 1.0]), clamp="none")])
+    octant_of_bits = np.zeros(8, dtype=np.int64)
+    octant_of_bits[HEX_CORNERS @ np.array([1, 2, 4])] = np.arange(8)
+    lookup = np.full(coarse.size, -1, dtype=np.int64)
+    cijk = np.argwhere(coarse)  # same C order as build_hex_mesh's hexes
+    lookup[np.ravel_multi_index(cijk.T, coarse.shape)] = np.arange(len(cijk))
+    children = np.full((cmesh.element_count, 8), -1, dtype=np.int32)
+    children[
+        lookup[np.ravel_multi_index((ijk // 2).T, coarse.shape)], octant_of_bits[(ijk % 2) @ np.array([1, 2, 4])]
+    ] = np.arange(len(hexes))
+    # Parent coarse cell of each fine node: that of the first fine hex it belongs to.
+    n = len(rest)
+    owner = np.full(n, -1, dtype=np.int64)
+    owner[hexes.reshape(-1)[::-1]] = np.repeat(np.arange(len(hexes)), 8)[::-1]
+    ch = lookup[np.ravel_multi_index((ijk[owner] // 2).T, coarse.shape)]
+    corners = cmesh.hexes[ch]  # (n, 8)
+    c0 = cmesh.rest_positions[corners[:, 0]]
+    # Fine nodes sit at 0, 1/2 or 1 of a coarse cell: snap, so that far corners get an exact
+    # zero weight (round-off "1e-16" weights would fill the Galerkin products in).
+    xi = np.round(2.0 * (rest - c0) / (2 * v)) / 2.0
+    w = np.prod(np.where(HEX_CORNERS[None, :, :] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
+    # A coarse component is constrained where it coincides with a constrained fine node, and
+    # on the base plane of a base-clamped structure (its overhanging base nodes too).
+    cfixed = np.zeros((cmesh.node_count, 3), dtype=bool)
+    zmin = rest[:, 2].min()
+    base = np.isclose(rest[:, 2], zmin)
+    if fixed[base].all() and not fixed[~base].any():
+        cfixed[np.isclose(cmesh.rest_positions[:, 2], zmin)] = True
+    rows, cols = np.nonzero(np.isclose(w, 1.0))
+    cfixed[corners[rows, cols]] |= fixed[rows]
+    # Coarse nodes no fine node interpolates from (beyond the fine body) carry no stiffness in
+    # the Galerkin operator: constrain them so every coarse operator stays invertible.
+    referenced = np.zeros(cmesh.node_count, dtype=bool)
+    referenced[corners[w > 1e-12]] = True
+    cfixed[~referenced] = True
+    return coarse, children, corners.astype(np.int32), w, cfixed
+
+
+def transpose_blocks(row_length: np.ndarray, columns: np.ndarray, node_offsets=None) -> np.ndarray:
     """For each block index k of a symmetric slot-major pattern (lcewarp.topology), holding (i, j),
-    the block index of (j, i); unused slots point to themselves."""
+    the block index of (j, i); unused slots point to themselves. node_offsets (S + 1,): the node
+    ranges of structures that no block couples (default: one); each distinct structure pattern is
+    worked out once and placed at the offsets of all that share it."""
     n = len(row_length)
-    k = np.arange(len(columns))
-    rows, slots = k % n, k // n
-    used = slots < row_length[rows]
-    keys = rows[used].astype(np.int64) * n + columns[used]
-    order = np.argsort(keys)
-    wanted = columns[used].astype(np.int64) * n + rows[used]
-    found = order[np.searchsorted(keys[order], wanted)]
+    width = len(columns) // n if n else 0
+    by_slot = np.asarray(columns).reshape(width, n)
+    offsets = np.asarray(node_offsets if node_offsets is not None else [0, n], dtype=np.int64)
+    groups: dict = {}  # local pattern -> (slot, row, transposed slot, transposed row; node offsets)
+    for s in range(len(offsets) - 1):
+        n0, n1 = int(offsets[s]), int(offsets[s + 1])
+        lengths, local = row_length[n0:n1], by_slot[:, n0:n1] - n0
+        key = (n1 - n0, hash(lengths.tobytes()), hash(local.tobytes()))
+        if key not in groups:
+            groups[key] = (_local_transpose(lengths, local), [])
+        groups[key][1].append(n0)
+    transpose = np.arange(len(columns), dtype=np.int64)
+    for (slot, row, t_slot, t_row), starts in groups.values():
+        n0 = np.array(starts, dtype=np.int64)[:, None]
+        transpose[(slot * n + row + n0).ravel()] = (t_slot * n + t_row + n0).ravel()
+    return transpose.astype(np.int32)
+
+
+def _local_transpose(row_length: np.ndarray, by_slot: np.ndarray):
+    """(slot, row) of every stored block of one structure's pattern (columns by_slot (W, n), local)
+    and (slot, row) of its transpose. The stored blocks taken row by row are sorted by (row,
+    column), so one binary search finds every transpose."""
+    n = len(row_length)
+    stored, rows = stored_blocks(row_length)
+    cols = by_slot.reshape(-1)[stored].astype(np.int64)
+    keys = rows.astype(np.int64) * n + cols
+    wanted = cols * n + rows
+    found = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
     if not np.array_equal(keys[found], wanted):
         raise ValueError("block pattern is not symmetric")
-    transpose = k.copy()
-    transpose[np.flatnonzero(used)] = np.flatnonzero(used)[found]
-    return transpose.astype(np.int32)
+    return stored // n, rows, stored[found] // n, cols
 
 
 def transpose_prolongation(parents: np.ndarray, weights: np.ndarray, coarse_count: int):
@@ -241,7 +275,8 @@ class MultigridPreconditioner:
                     diag=cmodel.diag_index,
                     children=wp.array(children, dtype=wp.int32),
                     transpose=wp.array(
-                        transpose_blocks(cmodel.row_length.numpy(), cmodel.columns.numpy()), dtype=wp.int32
+                        transpose_blocks(cmodel.row_length.numpy(), cmodel.columns.numpy(), cmesh.node_offsets),
+                        dtype=wp.int32,
                     ),
                 )
             self.levels.append(lv)
@@ -364,7 +399,8 @@ class MultigridPreconditioner:
         m = lv.model
         rng = np.random.default_rng(7)
         free = (~m.fixed_mask).astype(np.float64)
-        x = wp.array(rng.standard_normal((m.node_count, 3)) * free, dtype=wp.vec3d, device=m.device)
+        x_host = rng.standard_normal((m.node_count, 3)) * free
+        x = wp.array(x_host, dtype=wp.vec3d, device=m.device)
         lam = 1.0
         for _ in range(iterations):
             self._matvec(k, x, lv.tmp)
@@ -376,8 +412,10 @@ class MultigridPreconditioner:
                 device=m.device,
             )
             y = lv.e.numpy()
-            lam = float(np.linalg.norm(y) / max(np.linalg.norm(x.numpy()), 1e-300))
-            x.assign(y / max(np.linalg.norm(y), 1e-300))
+            y_norm = np.linalg.norm(y)
+            lam = float(y_norm / max(np.linalg.norm(x_host), 1e-300))  # x_host: what x holds, kept on the host
+            x_host = y / max(y_norm, 1e-300)
+            x.assign(x_host)
         return 1.3 * lam
 
     @property

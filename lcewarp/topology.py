@@ -91,29 +91,50 @@ def block_sparsity(mesh: HexMesh):
     Returns row_length (N,), columns (W * N,) with W the longest row (27 on a voxel lattice; a
     padding slot holds its own row and is never written), element_blocks (E, 64) with the block
     index of (local a, local b) at 8 a + b, and diag_index (N,) the block index of (i, i). All int32.
+
+    Each distinct structure topology is worked out once in its own numbering, as slot tables
+    that a structure's node and element ranges take whole: an array of 400 identical posts costs
+    one post and the copies.
     """
-    parts, block_offset = [], 0
-    for _, n0, _, (ro, cols, eb, di) in per_structure(mesh, _block_sparsity):
-        parts.append((ro[:-1] + block_offset, cols + n0, eb + block_offset, di + block_offset))
-        block_offset += len(cols)
-    row_offsets = np.concatenate([p[0] for p in parts] + [np.array([block_offset])])
-    columns, element_blocks, diag_index = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
-    return slot_major(row_offsets, columns, element_blocks, diag_index)
+    N, E = mesh.node_count, mesh.element_count
+    tables, placed = {}, []
+    for s in range(mesh.structure_count):
+        n0, n1 = int(mesh.node_offsets[s]), int(mesh.node_offsets[s + 1])
+        e0, e1 = int(mesh.element_offsets[s]), int(mesh.element_offsets[s + 1])
+        local = mesh.hexes[e0:e1] - n0
+        key = (n1 - n0, local.shape, hash(local.tobytes()))
+        if key not in tables:
+            tables[key] = _block_sparsity(local, n1 - n0)
+        placed.append((n0, n1, e0, e1, key))
+    width = max((int(np.diff(t[0]).max()) for t in tables.values() if len(t[0]) > 1), default=0)
+    if width * N >= 2**31:
+        raise ValueError(f"a mesh of {N:,} nodes has more stiffness blocks than int32 indices reach")
+    tables = {key: _slot_tables(*t, width, N) for key, t in tables.items()}
+    row_length = np.empty(N, dtype=np.int32)
+    columns = np.empty((width, N), dtype=np.int32)
+    element_blocks = np.empty((E, 64), dtype=np.int32)
+    diag_index = np.empty(N, dtype=np.int32)
+    for n0, n1, e0, e1, key in placed:
+        lengths, by_slot, blocks, diag = tables[key]
+        row_length[n0:n1] = lengths
+        np.add(by_slot, n0, out=columns[:, n0:n1])
+        np.add(blocks, n0, out=element_blocks[e0:e1])
+        np.add(diag, n0, out=diag_index[n0:n1])
+    return row_length, columns.reshape(-1), element_blocks, diag_index
 
 
-def slot_major(row_offsets, columns, element_blocks, diag_index):
-    """The CSR pattern (row_offsets, columns) and block indices into it, re-indexed slot-major
-    (see block_sparsity): (row_length, columns, element_blocks, diag_index), int32."""
+def _slot_tables(row_offsets, columns, element_blocks, diag, width: int, N: int):
+    """One structure's CSR pattern (local numbering) as slot tables for a mesh of N nodes: its
+    row lengths, its columns by slot (width, n) (a padding slot holds its own row), and the block
+    indices of its element pairs and diagonal less its node offset (slot * N + local row)."""
     n = len(row_offsets) - 1
     row_length = np.diff(row_offsets)
-    width = int(row_length.max()) if n else 0
-    rows = np.repeat(np.arange(n), row_length)
-    new_index = (np.arange(len(columns)) - row_offsets[rows]) * n + rows
-    slot_columns = np.tile(np.arange(n), width)
-    slot_columns[new_index] = columns
-    return tuple(
-        a.astype(np.int32) for a in (row_length, slot_columns, new_index[element_blocks], new_index[diag_index])
-    )
+    row = np.repeat(np.arange(n), row_length)
+    slot = np.arange(len(columns)) - row_offsets[row]
+    by_slot = np.tile(np.arange(n), (width, 1))
+    by_slot[slot, row] = columns
+    block = (slot * N + row).astype(np.int32)
+    return row_length.astype(np.int32), by_slot.astype(np.int32), block[element_blocks], block[diag]
 
 
 def stored_blocks(row_length):
@@ -144,9 +165,16 @@ def element_colors(mesh: HexMesh) -> list[np.ndarray]:
     lower = np.stack([np.minimum.reduceat(X[:, k], mesh.node_offsets[:-1]) for k in range(3)], axis=1)
     cell = np.rint((corner - lower[s]) / mesh.voxel_sizes[s][:, None]).astype(np.int64)
     color = (cell[:, 0] & 1) + 2 * (cell[:, 1] & 1) + 4 * (cell[:, 2] & 1)
-    groups = [np.flatnonzero(color == c).astype(np.int32) for c in range(8)]
-    for g in groups:  # the property the threads rely on
-        nodes = mesh.hexes[g].ravel()
-        if len(np.unique(nodes)) != len(nodes):
+    checked = set()
+    for k in range(mesh.structure_count):  # the property the threads rely on, once per distinct structure
+        e0, e1, n0 = mesh.element_offsets[k], mesh.element_offsets[k + 1], mesh.node_offsets[k]
+        local, colors = mesh.hexes[e0:e1] - n0, color[e0:e1]
+        key = (hash(local.tobytes()), hash(colors.tobytes()))
+        if key in checked:
+            continue
+        checked.add(key)
+        nodes = colors.astype(np.int64)[:, None] * (mesh.node_offsets[k + 1] - n0) + local  # (color, node) pairs
+        if len(np.unique(nodes)) != nodes.size:
             raise ValueError("element_colors: a group has two hexes sharing a node (mesh not on a voxel lattice)")
+    groups = [np.flatnonzero(color == c).astype(np.int32) for c in range(8)]
     return [g for g in groups if len(g)]

@@ -84,7 +84,6 @@ def test_topology_tables_of_several_structures_match_a_direct_build():
         block_sparsity,
         face_neighbors,
         node_elements,
-        slot_major,
     )
 
     mesh = build_hex_mesh(
@@ -103,6 +102,21 @@ def test_topology_tables_of_several_structures_match_a_direct_build():
     assert (direct < 0).sum() == len(mesh.boundary_quads)
     for got, want in zip(node_elements(mesh), _node_elements(mesh.hexes, n)):
         assert np.array_equal(got, want)
+
+
+def slot_major(row_offsets, columns, element_blocks, diag_index):
+    """Reference: the CSR pattern (row_offsets, columns) and block indices into it, re-indexed slot-major
+    (see block_sparsity): (row_length, columns, element_blocks, diag_index), int32."""
+    n = len(row_offsets) - 1
+    row_length = np.diff(row_offsets)
+    width = int(row_length.max()) if n else 0
+    rows = np.repeat(np.arange(n), row_length)
+    new_index = (np.arange(len(columns)) - row_offsets[rows]) * n + rows
+    slot_columns = np.tile(np.arange(n), width)
+    slot_columns[new_index] = columns
+    return tuple(
+        a.astype(np.int32) for a in (row_length, slot_columns, new_index[element_blocks], new_index[diag_index])
+    )
 
 
 def test_slot_major_stiffness_pattern_addresses_every_node_pair_once():
@@ -133,3 +147,22 @@ def test_slot_major_stiffness_pattern_addresses_every_node_pair_once():
     assert np.array_equal(diag_index % n, np.arange(n)) and np.array_equal(columns[diag_index], np.arange(n))
     padding = np.setdiff1d(np.arange(len(columns)), stored)
     assert np.array_equal(columns[padding], padding % n)
+
+
+def test_element_colors_partition_the_hexes_into_groups_sharing_no_node():
+    """The CPU's threads add the blocks of one group at once: every hex in exactly one group, and
+    no node twice in a group (identical posts are checked once, so they are repeated here)."""
+    from lcewarp.topology import element_colors
+
+    mesh = build_hex_mesh(
+        [
+            post_structure("circle", 12.0, 9.0, 3.0, center=(0, 0)),
+            post_structure("circle", 12.0, 9.0, 3.0, center=(30, 0)),
+            post_structure("square", 6.0, 6.0, 3.0, center=(60, 0)),
+        ]
+    )
+    groups = element_colors(mesh)
+    assert np.array_equal(np.sort(np.concatenate(groups)), np.arange(mesh.element_count))
+    for g in groups:
+        nodes = mesh.hexes[g].ravel()
+        assert len(np.unique(nodes)) == len(nodes)

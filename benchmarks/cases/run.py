@@ -9,7 +9,7 @@ mesh, one BVH, one equilibrium solve per step for all posts), timed one Simulati
   Newton iterations and steps (simulation.tangent = "reuse");
 - ``run/showcase-400posts``: the whole showcase run (scenes/arrays/showcase-20x20-lamp-pair.toml,
   120 s lit + 120 s dark, no files written): the 5-minute target for a data-centre GPU;
-  ``-reuse``: the same with the stiffness kept;
+  ``-reuse``: the same with the stiffness kept; ``-reuse-f32``: kept and stored in float32;
 - ``effects/...``: a step with the effects the scene picks (auto) against every effect forced on.
 
 Figures: the wall time per simulated second, Newton/PCG iterations and stiffness assemblies per
@@ -51,10 +51,10 @@ def step_case(device: str, scene, dt: float, overrides=(), split: bool = True) -
             newton, cg, assemblies = np.mean(iterations[-len(seconds) :], axis=0)  # the timed (last) calls
             text += f", newton/cg/assemblies per step {newton:.1f}/{cg:.0f}/{assemblies:.1f}"
         if split:
-            totals = instrument_stages(sim)
+            timer = instrument_stages(sim)
             sim.step(state, dt)
             text += ", light/chem/mech ms " + "/".join(
-                f"{1e3 * totals[k]:.1f}" for k in ("light", "chemistry", "mechanics")
+                f"{1e3 * timer.seconds(k):.1f}" for k in ("light", "chemistry", "mechanics")
             )
         else:
             ran = [k for k, v in setup.effects.items() if v["ran"] and "shadow" in k]
@@ -97,21 +97,26 @@ def effects_case(device: str, kind: str, forced: bool) -> Timed:
     return step_case(device, scene, 1.0, FORCED if forced else (), split=False)
 
 
-# The tips of the showcase runs of this process, by tangent: a "-reuse" run names its distance from
-# the "newton" run when both ran in one call of the runner.
+# The tips of the showcase runs of this process, by (tangent, stiffness precision): a variant names
+# its distance from the default run when both ran in one call of the runner.
 _SHOWCASE_TIPS = {}
 
 
-def showcase_case(device: str, tangent: str = "newton") -> Timed:
+def showcase_case(device: str, tangent: str = "newton", precision: str = "float64") -> Timed:
     import lcewarp
 
     scene = ROOT / "scenes" / "arrays" / "showcase-20x20-lamp-pair.toml"
-    overrides = ["simulation.duration=240.0", "lights.0.on=[[0.0, 120.0]]", f'simulation.tangent="{tangent}"']
+    overrides = [
+        "simulation.duration=240.0",
+        "lights.0.on=[[0.0, 120.0]]",
+        f'simulation.tangent="{tangent}"',
+        f'simulation.stiffness_precision="{precision}"',
+    ]
     last = {}
 
     def call():
         last["result"] = lcewarp.run(scene, overrides=overrides, device=device, write_files=False)
-        _SHOWCASE_TIPS[tangent] = last["result"].tip
+        _SHOWCASE_TIPS[(tangent, precision)] = last["result"].tip
 
     def figure(seconds):
         r = last["result"]
@@ -121,8 +126,8 @@ def showcase_case(device: str, tangent: str = "newton") -> Timed:
             f"{log.newton_iterations} Newton / {log.cg_iterations} PCG iterations / "
             f"{log.stiffness_assemblies} assemblies"
         )
-        reference = _SHOWCASE_TIPS.get("newton")
-        if tangent != "newton" and reference is not None and reference.shape == r.tip.shape:
+        reference = _SHOWCASE_TIPS.get(("newton", "float64"))
+        if (tangent, precision) != ("newton", "float64") and reference is not None and reference.shape == r.tip.shape:
             text += f", tips within {np.abs(r.tip - reference).max():.2g} um of the newton run"
         return text
 
@@ -186,6 +191,15 @@ CASES = [
         "the showcase run with the stiffness kept across Newton iterations and steps; figure: frames, iterations, "
         "assemblies, the tips' distance from run/showcase-400posts run before it in the same call",
         functools.partial(showcase_case, tangent="reuse"),
+        "gpu",
+        repeat=1,
+        warmup=0,
+    ),
+    Case(
+        "run/showcase-400posts-reuse-f32",
+        "the showcase run with the stiffness kept and stored in float32 (forces, energies and the convergence test "
+        "stay float64); figure: as -reuse",
+        functools.partial(showcase_case, tangent="reuse", precision="float32"),
         "gpu",
         repeat=1,
         warmup=0,

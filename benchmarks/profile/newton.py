@@ -4,7 +4,7 @@
     python -m benchmarks.profile.newton --device cuda [--case peers|warm]
 
 peers: the peers' post from rest (the peers/n10-plain cases); warm: one 30x30x150 um
-post re-solved after a small change of its cis field (the run's typical solve). Prints, per phase,
+post (or --posts of them) re-solved after a small change of its cis field (the run's typical solve). Prints, per phase,
 calls and milliseconds per solve (median of the repeats), and what is left outside the phases
 (Python, host arithmetic, launches of the Newton loop itself). On CUDA it then prints each kernel's
 activity time in one assembly, one V-cycle and one Hessian product, launched one by one.
@@ -23,6 +23,7 @@ import warp as wp
 from benchmarks.common import (
     EquilibriumSolver,
     Model,
+    PhaseTimer,
     SolverOptions,
     State,
     device_line,
@@ -46,31 +47,12 @@ PHASES = (
 )
 
 
-def instrument(solver, device):
-    """Wrap the solver's phases; returns the dict of (calls, exclusive seconds) it fills."""
-    totals = defaultdict(lambda: [0, 0.0])
-    stack = []  # [name, start, seconds spent in nested phases]
-
-    def wrap(name, fn):
-        def timed(*args, **kwargs):
-            wp.synchronize_device(device)
-            stack.append([name, time.perf_counter(), 0.0])
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                wp.synchronize_device(device)
-                _, t0, nested = stack.pop()
-                spent = time.perf_counter() - t0
-                totals[name][0] += 1
-                totals[name][1] += spent - nested
-                if stack:
-                    stack[-1][2] += spent
-
-        return timed
-
+def instrument(solver, device) -> PhaseTimer:
+    """Time the solver's phases (see PHASES)."""
+    timer = PhaseTimer(device)
     for name in PHASES:
-        setattr(solver, name, wrap(name, getattr(solver, name)))
-    return totals
+        timer.wrap(solver, name, name)
+    return timer
 
 
 def peers_case(device):
@@ -79,8 +61,8 @@ def peers_case(device):
     return solver, lambda: State(model)
 
 
-def warm_case(device):
-    mesh = post_array_mesh(1)
+def warm_case(device, posts: int = 1):
+    mesh = post_array_mesh(posts)
     model = Model(mesh, device=device)
     solver = EquilibriumSolver(model, SolverOptions(rtol=1e-6))
     x = mesh.rest_positions
@@ -102,6 +84,7 @@ def main():
     p.add_argument("--device", default="auto")
     p.add_argument("--case", default="peers", choices=["peers", "warm"])
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--posts", type=int, default=1, help="warm: that many posts in one mesh (3 um voxels)")
     p.add_argument(
         "--no-lanes",
         action="store_true",
@@ -112,7 +95,7 @@ def main():
         lcewarp_device.LANES_MAX_ROWS = 0
     device = setup(a.device)
     print(device_line(device))
-    solver, make_state = (peers_case if a.case == "peers" else warm_case)(device)
+    solver, make_state = peers_case(device) if a.case == "peers" else warm_case(device, a.posts)
     solver.solve(make_state())  # compile, capture the PCG graphs
     plain = []
     for _ in range(a.repeats):
@@ -122,7 +105,7 @@ def main():
         report = solver.solve(s)
         wp.synchronize_device(device)
         plain.append(time.perf_counter() - t0)
-    totals = instrument(solver, device)
+    totals = instrument(solver, device).totals
     walls = []
     per_run = []
     for _ in range(a.repeats):

@@ -6,11 +6,18 @@ once its time is there. A small ``checkpoint`` group holds the full state of the
 (positions, trans fraction, and the solved shape before it with its time, which the next
 equilibrium solve extrapolates from) in two slots written alternately, each slot's time last, so
 that whenever a writer dies one slot is complete and an interrupted run resumes exactly.
+
+With ``background=True`` a writer thread compresses and writes the frames while the caller goes
+on stepping (h5py releases the GIL inside HDF5's calls): one frame waits while one is written, an error of the
+thread comes back at the next ``append`` or at ``close``, and ``close`` writes every frame handed
+over before it marks the file, so an interruption keeps them all.
 """
 
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -111,7 +118,12 @@ class ResultWriter:
     """Creates (or, with resume, reopens) a result file and appends frames."""
 
     def __init__(
-        self, path: str | Path, header: ResultHeader | None = None, resume: bool = False, frames: int | None = None
+        self,
+        path: str | Path,
+        header: ResultHeader | None = None,
+        resume: bool = False,
+        frames: int | None = None,
+        background: bool = False,
     ):
         self.path = Path(path)
         if resume:
@@ -128,6 +140,26 @@ class ResultWriter:
             self.fields = list(header.fields)
             self.previous_wall_time = 0.0
         self.file.swmr_mode = True
+        self._pending, self._failure, self._thread = None, None, None
+        if background:
+            self._pending = queue.Queue(maxsize=1)
+            self._thread = threading.Thread(target=self._write_pending, name="lcewarp-result-writer", daemon=True)
+            self._thread.start()
+
+    def _write_pending(self) -> None:
+        while (frame := self._pending.get()) is not None:
+            if self._failure is None:
+                try:
+                    self._append(frame)
+                except BaseException as err:  # handed to the caller's thread
+                    self._failure = err
+            self._pending.task_done()
+        self._pending.task_done()
+
+    def _raise_failure(self) -> None:
+        if self._failure is not None:
+            err, self._failure = self._failure, None
+            raise err
 
     def _create(self, h: ResultHeader) -> None:
         f = self.file
@@ -195,6 +227,14 @@ class ResultWriter:
                 self.file[name].resize(frames, axis=0)
 
     def append(self, frame: Frame) -> None:
+        """Write a frame (its arrays must not change afterwards: the background thread reads them)."""
+        if self._pending is None:
+            self._append(frame)
+            return
+        self._raise_failure()
+        self._pending.put(frame)
+
+    def _append(self, frame: Frame) -> None:
         f, k = self.file, self.frames
         values = {
             "tip": frame.tip,
@@ -232,6 +272,13 @@ class ResultWriter:
     def close(self, complete: bool, wall_time: float, log: dict | None = None) -> None:
         """Mark the file complete or not; wall_time (s) is this writer's, added to the time of the
         runs it resumed; log is the whole run's (the resumed run's log continues the stored one)."""
+        if self._thread is not None:
+            self._pending.put(None)  # after every frame handed over
+            self._thread.join()
+            self._thread = None
+            if self._failure is not None:
+                self.file.close()
+                self._raise_failure()
         self.file["status/complete"][0] = int(complete)
         self.file["status/wall_time"][0] = self.previous_wall_time + wall_time
         if log is not None and "status/log" in self.file:
