@@ -3,6 +3,11 @@ light (the whole array, and the 4 x 4 posts at the corner that meets the light f
 top-view pattern at 0, 40, 120 and 240 s, plus the USD stage's size if one exists.
 
     python -m benchmarks.showcase_pictures RUN_DIR OUT_DIR
+    python -m benchmarks.showcase_pictures --tips RESULT.h5|TIPS.npz OUT.png
+
+``--tips``: the array seen from above at 40, 80, 120 and 240 s, every post a dot at its rest
+centre coloured by how far its tip has moved sideways, from a result or from an .npz of its
+time, tip and rest_centers (what a run of 10,000 posts on a remote GPU sends back).
 """
 
 from __future__ import annotations
@@ -30,7 +35,37 @@ def lit_corner(h5, posts: int = 4):
     return (*x, *y), float(np.degrees(np.arctan2(-d[1], -d[0])))
 
 
+def tip_pattern(source: Path, out: Path, times=(40.0, 80.0, 120.0, 240.0)) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    if source.suffix == ".npz":
+        data = np.load(source)
+        time, tip, centres = data["time"], data["tip"], data["rest_centers"][:, :2]
+    else:
+        with h5py.File(source, "r") as f:
+            time, tip, centres = f["time"][...], f["tip"][...], f["rest_centers"][...][:, :2]
+    sideways = np.linalg.norm(tip[:, :, :2], axis=2)
+    norm = LogNorm(vmin=1e-3, vmax=max(float(sideways.max()), 1e-2))
+    fig, axes = plt.subplots(1, len(times), figsize=(4.2 * len(times), 4.4), constrained_layout=True)
+    for ax, t in zip(axes, times):
+        k = int(np.argmin(np.abs(time - t)))
+        dots = ax.scatter(centres[:, 0] / 1e3, centres[:, 1] / 1e3, c=np.maximum(sideways[k], 1e-3), s=1.0, norm=norm)
+        ax.set_title(f"t = {time[k]:.0f} s" + (" (light on)" if time[k] <= 120.0 else " (dark)"))
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+    axes[0].set_ylabel("y (mm)")
+    fig.colorbar(dots, ax=axes, label="sideways tip displacement (um)", shrink=0.85)
+    fig.savefig(out, dpi=80)
+
+
 def main():
+    if sys.argv[1] == "--tips":
+        tip_pattern(Path(sys.argv[2]), Path(sys.argv[3]))
+        return
     run_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
     h5 = next(run_dir.glob("*.h5"))
     for png in run_dir.glob("*_trajectory.png"):

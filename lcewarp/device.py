@@ -90,6 +90,13 @@ def host_memory() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
+def host_copy(array) -> np.ndarray:
+    """A host array of a Warp array's values that later launches leave alone: a CUDA array's
+    .numpy() is a fresh copy already, a CPU array's is a view of the live data, so copy that."""
+    values = array.numpy()
+    return values.copy() if array.device.is_cpu else values
+
+
 def resolve_device(name: str = "auto") -> str:
     """'auto' -> the first CUDA device if there is one, else 'cpu'; 'cpu', 'cuda', 'cuda:N' as given.
 

@@ -113,18 +113,19 @@ class FiniteElementEngine:
         state.time = float(t)
 
     def frame(self, fields: list) -> Frame:
+        from lcewarp.device import host_copy
+
         state, simulation = self.state, self.simulation
         simulation.update_light(state)
         if simulation.solver is not None:
             # A run resumed from this frame starts without a kept stiffness: so does this one.
             simulation.solver.forget_tangent()
-        # .numpy() of a CPU array is a view of the live state: copy what is kept.
-        x = state.positions.numpy().copy()
-        trans = state.trans_fraction.numpy().copy()
+        x = host_copy(state.positions)
+        trans = host_copy(state.trans_fraction)
         tip, twist = self.top.measure(x)
         values = {"positions": x, "trans_fraction": trans}
         if "intensity" in fields:
-            values["intensity"] = state.intensity.numpy().copy()
+            values["intensity"] = host_copy(state.intensity)
         history = simulation.shape_history
         return Frame(
             time=state.time,

@@ -23,11 +23,26 @@ import numpy as np
 
 from lcewarp.scene import Scene, SceneError
 
-# Device memory per hex and per node of the model and solver (bytes), measured from the arrays
-# they allocate (float64 mechanics): stiffness blocks and the per-Gauss-point stiffness factors
-# (8 x 280 bytes, EquilibriumSolver.gauss_terms) dominate.
+# Device memory per hex and per node of the model and solver at their peak (bytes), from the
+# arrays they allocate: the per-Gauss-point stiffness factors (8 x 280 bytes a hex,
+# EquilibriumSolver.gauss_terms) and the stiffness blocks (27 a node) dominate.
 BYTES_PER_HEX = 64 * 4 + 8 * 4 + 24 + 8 * 4 + 8 * 280
-BYTES_PER_NODE = 27 * 72 + 20 * 24 + 72 + 64
+
+
+def bytes_per_node(stiffness_precision: str = "float64") -> int:
+    """Device bytes per node at the peak: the stiffness blocks and the copy of them held while the
+    multigrid hierarchy is built; the hierarchy (about 0.24 coarse nodes a fine node, with their
+    blocks, inverses and vectors, and the prolongation: 879 bytes a node in float64, counted on a
+    16-post model); the solver's vectors; and 600 bytes of what the arrays counted here leave out
+    (the light's scratch for each light, the BVH, launch buffers): the excess, the same within 1 %
+    for 400 and 1,000 posts at 3 um in float64 and float32, of the memory pool's high-water mark
+    on an H200 over this count (docs/performance.md)."""
+    block = 72 if stiffness_precision == "float64" else 36
+    multigrid = int(0.24 * 27 * block) + 413
+    return 2 * 27 * block + multigrid + 20 * 24 + 72 + 64 + 600
+
+
+BYTES_PER_NODE = bytes_per_node()  # float64: the bound where the precision is not known yet
 
 # Bytes per node of each recorded field (float64), and the HDF5 result's fixed parts.
 FIELD_BYTES = {"positions": 24, "trans_fraction": 8, "intensity": 8}
@@ -193,7 +208,8 @@ def fem_needs(scene: Scene) -> tuple[int, int]:
     """(hexes, device bytes) of the scene's finite-element model, whatever simulation.model says
     (``lcewarp tiers`` runs the reduced scenes with the FE model too)."""
     size = _fem_size(scene)
-    return int(size.hexes), int(size.hexes * BYTES_PER_HEX + size.nodes * BYTES_PER_NODE)
+    nodes_bytes = size.nodes * bytes_per_node(scene.simulation.stiffness_precision)
+    return int(size.hexes), int(size.hexes * BYTES_PER_HEX + nodes_bytes)
 
 
 # -- time loop -----------------------------------------------------------------------------
@@ -228,7 +244,7 @@ def plan_scene(scene: Scene) -> Plan:
         size = _fem_size(scene)
         hexes, nodes, surface = int(size.hexes), int(size.nodes), int(size.surface)
         structures = size.structures
-        device = hexes * BYTES_PER_HEX + nodes * BYTES_PER_NODE
+        device = hexes * BYTES_PER_HEX + nodes * bytes_per_node(sim.stiffness_precision)
     else:
         structures = _post_count(scene)
         per_post = 24 if sim.model == "analytic" else 2 * scene.reduced.segments

@@ -199,9 +199,9 @@ def time_loop(engine, h5_path: Path | None, checkpoint=None, progress: bool = Fa
         engine.restore(checkpoint)
         first = checkpoint.frames
         recorder.read(h5_path, first)
-        writer = ResultWriter(h5_path, resume=True, frames=first, background=True)
+        writer = ResultWriter(h5_path, resume=True, frames=first)
     elif h5_path is not None:
-        writer = ResultWriter(h5_path, result_header(engine, fields), background=True)
+        writer = ResultWriter(h5_path, result_header(engine, fields))
     bar = _Progress(scene, float(times[-1]), float(times[max(first - 1, 0)])) if progress else None
     guard = RunGuard(writer, bar, engine.log)
     with guard:

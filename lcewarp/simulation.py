@@ -33,6 +33,7 @@ import numpy as np
 import warp as wp
 
 from lcewarp.chemistry import Isomerization
+from lcewarp.device import host_copy
 from lcewarp.effects import Effects, order_parameter, temperature_at
 from lcewarp.kernels.simulation import average_fields, extrapolate_to, split_error_estimate
 from lcewarp.light import LightTransport
@@ -135,7 +136,7 @@ class ShapeHistory:
         if len(self.entries) == 1:
             return math.nan, self.entries[0][0], None
         (t0, x0), (t1, _) = self.entries
-        return t0, t1, x0.numpy().copy()
+        return t0, t1, host_copy(x0)
 
     def restore(self, snapshot, positions) -> None:
         """Undo snapshot(): positions is the state's (solved at t1)."""

@@ -97,25 +97,19 @@ def block_sparsity(mesh: HexMesh):
     one post and the copies.
     """
     N, E = mesh.node_count, mesh.element_count
-    tables, placed = {}, []
-    for s in range(mesh.structure_count):
-        n0, n1 = int(mesh.node_offsets[s]), int(mesh.node_offsets[s + 1])
-        e0, e1 = int(mesh.element_offsets[s]), int(mesh.element_offsets[s + 1])
-        local = mesh.hexes[e0:e1] - n0
-        key = (n1 - n0, local.shape, hash(local.tobytes()))
-        if key not in tables:
-            tables[key] = _block_sparsity(local, n1 - n0)
-        placed.append((n0, n1, e0, e1, key))
-    width = max((int(np.diff(t[0]).max()) for t in tables.values() if len(t[0]) > 1), default=0)
+    placed = per_structure(mesh, _block_sparsity)  # identical structures share one pattern object
+    patterns = {id(p): p for *_, p in placed}
+    width = max((int(np.diff(p[0]).max()) for p in patterns.values() if len(p[0]) > 1), default=0)
     if width * N >= 2**31:
         raise ValueError(f"a mesh of {N:,} nodes has more stiffness blocks than int32 indices reach")
-    tables = {key: _slot_tables(*t, width, N) for key, t in tables.items()}
+    tables = {key: _slot_tables(*p, width, N) for key, p in patterns.items()}
     row_length = np.empty(N, dtype=np.int32)
     columns = np.empty((width, N), dtype=np.int32)
     element_blocks = np.empty((E, 64), dtype=np.int32)
     diag_index = np.empty(N, dtype=np.int32)
-    for n0, n1, e0, e1, key in placed:
-        lengths, by_slot, blocks, diag = tables[key]
+    for _, n0, e0, p in placed:
+        lengths, by_slot, blocks, diag = tables[id(p)]
+        n1, e1 = n0 + len(lengths), e0 + len(blocks)
         row_length[n0:n1] = lengths
         np.add(by_slot, n0, out=columns[:, n0:n1])
         np.add(blocks, n0, out=element_blocks[e0:e1])

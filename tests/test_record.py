@@ -403,3 +403,44 @@ def test_files_of_the_simulators_writer(tmp_path):
         for t, grid in enumerate(grids):
             assert _check_frame_item(grid.find("Geometry/DataItem"), f, "writer.h5", t) == "/fields/positions"
     assert all(_png_ok(p) for p in plot_result(h5_path))
+
+
+def test_frames_deflated_on_threads_read_back_through_hdf5s_own_filters(tmp_path):
+    """write_deflated encodes the chunks itself (shuffle, then deflate) and HDF5 decodes them with
+    its filters: the values come back exactly, an edge chunk included, for float32 and float64
+    rows and vectors; the file is no bigger than HDF5's own encoding of the same frames."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from lcewarp.record.hdf5 import LIBVER, write_deflated
+
+    rng = np.random.default_rng(3)
+    frames = {
+        "positions": rng.normal(0.0, 50.0, (2, 1000, 3)).astype(np.float32),
+        "trans_fraction": 1.0 - 0.05 * rng.random((2, 1000)),
+    }
+    sizes = {}
+    for how in ("threads", "hdf5"):
+        path = tmp_path / f"{how}.h5"
+        with h5py.File(path, "w", libver=LIBVER) as f, ThreadPoolExecutor(2) as pool:
+            for name, v in frames.items():
+                d = f.create_dataset(
+                    name,
+                    shape=(0, *v.shape[1:]),
+                    maxshape=(None, *v.shape[1:]),
+                    dtype=v.dtype,
+                    chunks=(1, 300, *v.shape[2:]),  # 1000 rows: three whole chunks and an edge chunk
+                    compression="gzip",
+                    compression_opts=1,
+                    shuffle=True,
+                )
+                d.resize(len(v), axis=0)
+                for k in range(len(v)):
+                    if how == "threads":
+                        write_deflated(d, k, v[k], pool)
+                    else:
+                        d[k] = v[k]
+        with h5py.File(path, "r") as f:
+            for name, v in frames.items():
+                assert np.array_equal(f[name][...], v)
+            sizes[how] = sum(f[name].id.get_storage_size() for name in frames)
+    assert sizes["threads"] <= 1.01 * sizes["hdf5"]

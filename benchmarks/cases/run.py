@@ -8,7 +8,7 @@ mesh, one BVH, one equilibrium solve per step for all posts), timed one Simulati
   ``-rtol1e-4``: the showcase scene's equilibrium tolerance; ``-reuse``: the stiffness kept across
   Newton iterations and steps (simulation.tangent = "reuse");
 - ``run/showcase-400posts``: the whole showcase run (scenes/arrays/showcase-20x20-lamp-pair.toml,
-  120 s lit + 120 s dark, no files written): the 5-minute target for a data-centre GPU;
+  120 s lit + 120 s dark, no files written), with the library's defaults (tangent newton, float64);
   ``-reuse``: the same with the stiffness kept; ``-reuse-f32``: kept and stored in float32;
 - ``effects/...``: a step with the effects the scene picks (auto) against every effect forced on.
 

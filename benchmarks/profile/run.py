@@ -71,6 +71,14 @@ STEP_PHASES = (
     "recording",
 )
 FLOP_PER_HEX_ASSEMBLY = 76e3
+# The build of the multigrid hierarchy: the fine stiffness at rest and the coarse models it makes
+# count to it, not to the step phases or the fine model's build.
+MULTIGRID_BUILD = (
+    "build: multigrid (coarse models, the rest)",
+    "build: multigrid: coarsening",
+    "build: multigrid: coarse operators",
+    "build: multigrid: smoother bounds",
+)
 
 
 def instrument(device: str) -> PhaseTimer:
@@ -80,6 +88,7 @@ def instrument(device: str) -> PhaseTimer:
     import lcewarp.geometry
     import lcewarp.geometry.build
     import lcewarp.model
+    import lcewarp.multigrid
     import lcewarp.record.hdf5
     import lcewarp.runner
     import lcewarp.simulation
@@ -89,20 +98,25 @@ def instrument(device: str) -> PhaseTimer:
     t.wrap(lcewarp.geometry.build, "structures_from_scene", "build: voxels")
     t.wrap(lcewarp.geometry, "build_hex_mesh", "build: mesh")
     for name in ("block_sparsity", "element_colors", "face_neighbors", "node_elements", "boundary_triangles"):
-        t.wrap(lcewarp.model, name, "build: topology", within=("build: multigrid",))
-    t.wrap(Model, "__init__", "build: model", within=("build: multigrid",))
+        t.wrap(lcewarp.model, name, "build: topology", within=MULTIGRID_BUILD)
+    t.wrap(Model, "__init__", "build: model", within=MULTIGRID_BUILD)
     t.wrap(lcewarp.effects, "structure_geometry", "build: effect plan")
     t.wrap(lcewarp.effects, "plan_effects", "build: effect plan")
     t.wrap(LightTransport, "__init__", "build: light")
     t.wrap(EquilibriumSolver, "__init__", "build: solver arrays")
     t.wrap(lcewarp.simulation.Simulation, "__init__", "build: simulation")
-    t.wrap(MultigridPreconditioner, "__init__", "build: multigrid")
+    t.wrap(MultigridPreconditioner, "__init__", "build: multigrid (coarse models, the rest)")
+    t.wrap(lcewarp.multigrid, "coarsen", "build: multigrid: coarsening")
+    t.wrap(lcewarp.multigrid, "transpose_blocks", "build: multigrid: coarsening")
+    t.wrap(MultigridPreconditioner, "_galerkin", "build: multigrid: coarse operators", within=("coarse operators",))
+    t.wrap(MultigridPreconditioner, "_lambda_max", "build: multigrid: smoother bounds")
+    t.wrap(MultigridPreconditioner, "_coarsest_inverse", "build: multigrid: coarsest inverses")
     t.wrap(LightTransport, "update", "light")
     t.wrap(Isomerization, "advance", "chemistry")
     t.wrap(EquilibriumSolver, "energy_gradient", "residual", within=("line search",))
-    t.wrap(EquilibriumSolver, "_assemble_values", "assembly", within=("build: multigrid",))
+    t.wrap(EquilibriumSolver, "_assemble_values", "assembly", within=MULTIGRID_BUILD)
     t.wrap(MultigridPreconditioner, "refresh", "coarse operators")
-    t.wrap(EquilibriumSolver, "_update_preconditioner", "block-Jacobi inverse", within=("build: multigrid",))
+    t.wrap(EquilibriumSolver, "_update_preconditioner", "block-Jacobi inverse", within=MULTIGRID_BUILD)
     t.wrap(EquilibriumSolver, "solve_linear", "PCG")
     t.wrap(EquilibriumSolver, "_line_search", "line search")
     t.wrap(EquilibriumSolver, "_trial", "line search", within=("line search",))

@@ -7,17 +7,16 @@ once its time is there. A small ``checkpoint`` group holds the full state of the
 equilibrium solve extrapolates from) in two slots written alternately, each slot's time last, so
 that whenever a writer dies one slot is complete and an interrupted run resumes exactly.
 
-With ``background=True`` a writer thread compresses and writes the frames while the caller goes
-on stepping (h5py releases the GIL inside HDF5's calls): one frame waits while one is written, an error of the
-thread comes back at the next ``append`` or at ``close``, and ``close`` writes every frame handed
-over before it marks the file, so an interruption keeps them all.
+The compressed series are deflated chunk by chunk on a pool of threads (:func:`write_deflated`);
+the frame is written before the run steps on, so that every frame made before a kill is kept.
 """
 
 from __future__ import annotations
 
 import json
-import queue
-import threading
+import os
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,6 +84,27 @@ def _chunk(shape, itemsize, target=1 << 20):
     return (1, *shape)
 
 
+def write_deflated(dataset, k: int, values: np.ndarray, pool) -> None:
+    """dataset[k] = values for a dataset chunked one row (frame) at a time with HDF5's shuffle and
+    gzip filters: each chunk shuffled and deflated on a thread of ``pool`` (zlib and numpy's copies
+    release the GIL, so a frame's chunks compress on all cores) and written as stored, the bytes
+    HDF5's own filters decode (an edge chunk padded with zeros to its full extent, as HDF5 stores
+    it)."""
+    rows, item, level = dataset.chunks[1], values.dtype.itemsize, dataset.compression_opts
+    starts = range(0, values.shape[0], rows)
+
+    def deflate(start: int) -> bytes:
+        piece = values[start : start + rows]
+        if len(piece) < rows:
+            piece = np.concatenate([piece, np.zeros((rows - len(piece), *piece.shape[1:]), dtype=piece.dtype)])
+        shuffled = np.ascontiguousarray(piece).view(np.uint8).reshape(-1, item).T  # byte j of every value together
+        return zlib.compress(shuffled.tobytes(), level)
+
+    tail = (0,) * (dataset.ndim - 2)
+    for start, data in zip(starts, pool.map(deflate, starts)):
+        dataset.id.write_direct_chunk((k, start, *tail), data)
+
+
 def create_file(path: str | Path) -> h5py.File:
     """A new HDF5 file (replacing any at path), written with the project's object versions."""
     return h5py.File(path, "w", libver=LIBVER)
@@ -123,7 +143,6 @@ class ResultWriter:
         header: ResultHeader | None = None,
         resume: bool = False,
         frames: int | None = None,
-        background: bool = False,
     ):
         self.path = Path(path)
         if resume:
@@ -140,26 +159,7 @@ class ResultWriter:
             self.fields = list(header.fields)
             self.previous_wall_time = 0.0
         self.file.swmr_mode = True
-        self._pending, self._failure, self._thread = None, None, None
-        if background:
-            self._pending = queue.Queue(maxsize=1)
-            self._thread = threading.Thread(target=self._write_pending, name="lcewarp-result-writer", daemon=True)
-            self._thread.start()
-
-    def _write_pending(self) -> None:
-        while (frame := self._pending.get()) is not None:
-            if self._failure is None:
-                try:
-                    self._append(frame)
-                except BaseException as err:  # handed to the caller's thread
-                    self._failure = err
-            self._pending.task_done()
-        self._pending.task_done()
-
-    def _raise_failure(self) -> None:
-        if self._failure is not None:
-            err, self._failure = self._failure, None
-            raise err
+        self._pool = None  # the threads that deflate the frames' chunks, started at the first frame
 
     def _create(self, h: ResultHeader) -> None:
         f = self.file
@@ -227,14 +227,6 @@ class ResultWriter:
                 self.file[name].resize(frames, axis=0)
 
     def append(self, frame: Frame) -> None:
-        """Write a frame (its arrays must not change afterwards: the background thread reads them)."""
-        if self._pending is None:
-            self._append(frame)
-            return
-        self._raise_failure()
-        self._pending.put(frame)
-
-    def _append(self, frame: Frame) -> None:
         f, k = self.file, self.frames
         values = {
             "tip": frame.tip,
@@ -247,7 +239,12 @@ class ResultWriter:
         for name, v in values.items():
             d = f[name]
             d.resize(k + 1, axis=0)
-            d[k] = v
+            if d.compression == "gzip" and d.shuffle and d.ndim >= 2 and len(v):
+                if self._pool is None:
+                    self._pool = ThreadPoolExecutor(os.cpu_count() or 1, thread_name_prefix="lcewarp-deflate")
+                write_deflated(d, k, np.asarray(v, dtype=d.dtype), self._pool)
+            else:
+                d[k] = v
         t = f["time"]
         t.resize(k + 1, axis=0)
         t[k] = frame.time
@@ -272,13 +269,9 @@ class ResultWriter:
     def close(self, complete: bool, wall_time: float, log: dict | None = None) -> None:
         """Mark the file complete or not; wall_time (s) is this writer's, added to the time of the
         runs it resumed; log is the whole run's (the resumed run's log continues the stored one)."""
-        if self._thread is not None:
-            self._pending.put(None)  # after every frame handed over
-            self._thread.join()
-            self._thread = None
-            if self._failure is not None:
-                self.file.close()
-                self._raise_failure()
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
         self.file["status/complete"][0] = int(complete)
         self.file["status/wall_time"][0] = self.previous_wall_time + wall_time
         if log is not None and "status/log" in self.file:
