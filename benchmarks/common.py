@@ -19,7 +19,16 @@ import numpy as np
 import warp as wp
 
 import lcewarp
+import lcewarp.chemistry
 import lcewarp.device as lcewarp_device
+import lcewarp.effects
+import lcewarp.engine
+import lcewarp.geometry.build
+import lcewarp.model
+import lcewarp.multigrid
+import lcewarp.record.hdf5
+import lcewarp.runner
+import lcewarp.simulation
 from lcewarp import multigrid
 from lcewarp.device import cpu_chunks, device_description, init_warp, launch_rows, resolve_device
 from lcewarp.engine import build

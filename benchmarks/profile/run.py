@@ -82,18 +82,8 @@ MULTIGRID_BUILD = (
 
 
 def instrument(device: str) -> PhaseTimer:
-    """Wrap, at class and module level, every phase of the build and of a step (see the docstring)."""
-    import lcewarp.effects
-    import lcewarp.engine
-    import lcewarp.geometry
-    import lcewarp.geometry.build
-    import lcewarp.model
-    import lcewarp.multigrid
-    import lcewarp.record.hdf5
-    import lcewarp.runner
-    import lcewarp.simulation
-    from lcewarp.chemistry import Isomerization
-
+    """Wrap, at class and module level, every phase of the build and of a step (see the docstring);
+    the modules are lcewarp's, as benchmarks.common imports them."""
     t = PhaseTimer(device)
     t.wrap(lcewarp.geometry.build, "structures_from_scene", "build: voxels")
     t.wrap(lcewarp.geometry, "build_hex_mesh", "build: mesh")
@@ -112,7 +102,7 @@ def instrument(device: str) -> PhaseTimer:
     t.wrap(MultigridPreconditioner, "_lambda_max", "build: multigrid: smoother bounds")
     t.wrap(MultigridPreconditioner, "_coarsest_inverse", "build: multigrid: coarsest inverses")
     t.wrap(LightTransport, "update", "light")
-    t.wrap(Isomerization, "advance", "chemistry")
+    t.wrap(lcewarp.chemistry.Isomerization, "advance", "chemistry")
     t.wrap(EquilibriumSolver, "energy_gradient", "residual", within=("line search",))
     t.wrap(EquilibriumSolver, "_assemble_values", "assembly", within=MULTIGRID_BUILD)
     t.wrap(MultigridPreconditioner, "refresh", "coarse operators")
