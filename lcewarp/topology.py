@@ -10,18 +10,20 @@ import numpy as np
 from lcewarp.geometry.voxel import HEX_FACES, HexMesh
 
 
-def per_structure(mesh: HexMesh, build):
+def per_structure(mesh: HexMesh, build, element_data=None):
     """[(structure index, node offset, element offset, build(local_hexes, node_count))] with one
-    call of ``build`` per distinct structure topology."""
+    call of ``build`` per distinct structure topology. element_data: an (E, ...) array whose
+    slice of each structure is part of what makes it distinct and goes to ``build`` third."""
     cache: dict = {}
     out = []
     for s in range(mesh.structure_count):
         n0, n1 = int(mesh.node_offsets[s]), int(mesh.node_offsets[s + 1])
         e0, e1 = int(mesh.element_offsets[s]), int(mesh.element_offsets[s + 1])
         local = mesh.hexes[e0:e1] - n0
-        key = (n1 - n0, local.shape, hash(local.tobytes()))
+        extra = () if element_data is None else (element_data[e0:e1],)
+        key = (n1 - n0, local.shape, hash(local.tobytes()), *(hash(x.tobytes()) for x in extra))
         if key not in cache:
-            cache[key] = build(local, n1 - n0)
+            cache[key] = build(local, n1 - n0, *extra)
         out.append((s, n0, e0, cache[key]))
     return out
 
@@ -149,6 +151,13 @@ def boundary_triangles(mesh: HexMesh):
     return tris.astype(np.int32), np.repeat(mesh.boundary_element, 2).astype(np.int32)
 
 
+def _check_colors(hexes: np.ndarray, node_count: int, color: np.ndarray) -> None:
+    """Raise unless no two hexes of one color share a node (one structure, local numbering)."""
+    pairs = color.astype(np.int64)[:, None] * node_count + hexes  # (color, node) of every corner
+    if len(np.unique(pairs)) != pairs.size:
+        raise ValueError("element_colors: a group has two hexes sharing a node (mesh not on a voxel lattice)")
+
+
 def element_colors(mesh: HexMesh) -> list[np.ndarray]:
     """Element indices in 8 groups of which no two elements share a node: the parity of each
     hex's lattice cell in its structure's voxel grid (structures share no nodes). The CPU runs
@@ -159,16 +168,6 @@ def element_colors(mesh: HexMesh) -> list[np.ndarray]:
     lower = np.stack([np.minimum.reduceat(X[:, k], mesh.node_offsets[:-1]) for k in range(3)], axis=1)
     cell = np.rint((corner - lower[s]) / mesh.voxel_sizes[s][:, None]).astype(np.int64)
     color = (cell[:, 0] & 1) + 2 * (cell[:, 1] & 1) + 4 * (cell[:, 2] & 1)
-    checked = set()
-    for k in range(mesh.structure_count):  # the property the threads rely on, once per distinct structure
-        e0, e1, n0 = mesh.element_offsets[k], mesh.element_offsets[k + 1], mesh.node_offsets[k]
-        local, colors = mesh.hexes[e0:e1] - n0, color[e0:e1]
-        key = (hash(local.tobytes()), hash(colors.tobytes()))
-        if key in checked:
-            continue
-        checked.add(key)
-        nodes = colors.astype(np.int64)[:, None] * (mesh.node_offsets[k + 1] - n0) + local  # (color, node) pairs
-        if len(np.unique(nodes)) != nodes.size:
-            raise ValueError("element_colors: a group has two hexes sharing a node (mesh not on a voxel lattice)")
+    per_structure(mesh, _check_colors, color)  # the property the threads rely on
     groups = [np.flatnonzero(color == c).astype(np.int32) for c in range(8)]
     return [g for g in groups if len(g)]

@@ -202,13 +202,16 @@ def main():
     EquilibriumSolver.__init__ = original_init
     log = result.log
     sim_steps = log.substeps
-    columns = ("phase", "calls", "s", "ms/step", "floor s", "% of roofline")
-    rows = [dict.fromkeys(columns, "") | {"phase": "Warp module load (all lcewarp kernels)", "s": f"{module_load:.2f}"}]
+
+    def row(cells: dict) -> dict:
+        return dict.fromkeys(("phase", "calls", "s", "ms/step", "floor s", "% of floor"), "") | cells
+
+    rows = [row({"phase": "Warp module load (all lcewarp kernels)", "s": f"{module_load:.2f}"})]
     build_total = 0.0
     for name, (calls, s) in sorted(timer.totals.items(), key=lambda kv: -kv[1][1]):
         if name.startswith("build"):
             build_total += s
-            rows.append(dict.fromkeys(columns, "") | {"phase": name, "calls": calls, "s": f"{s:.2f}"})
+            rows.append(row({"phase": name, "calls": calls, "s": f"{s:.2f}"}))
     solver = solvers[0] if solvers else None
     floor = floors(solver, log, timer.calls, bandwidth) if solver is not None else {}
     stepped = 0.0
@@ -217,22 +220,14 @@ def main():
             continue
         calls, s = timer.totals[name]
         stepped += s
-        row = dict.fromkeys(columns, "") | {
-            "phase": name,
-            "calls": calls,
-            "s": f"{s:.2f}",
-            "ms/step": f"{1e3 * s / max(sim_steps, 1):.1f}",
-        }
+        cells = {"phase": name, "calls": calls, "s": f"{s:.2f}", "ms/step": f"{1e3 * s / max(sim_steps, 1):.1f}"}
         if name in floor:
-            row["floor s"] = f"{floor[name]:.3f}"
-            row["% of roofline"] = f"{100 * floor[name] / s:.2g}"
-        rows.append(row)
+            cells |= {"floor s": f"{floor[name]:.3f}", "% of floor": f"{100 * floor[name] / s:.2g}"}
+        rows.append(row(cells))
     other = wall - build_total - stepped
-    rows.append(dict.fromkeys(columns, "") | {"phase": "outside the phases (Python, launches)", "s": f"{other:.2f}"})
+    rows.append(row({"phase": "outside the phases (Python, launches)", "s": f"{other:.2f}"}))
     if floor:
-        rows.append(
-            dict.fromkeys(columns, "") | {"phase": "floor of the step phases", "floor s": f"{sum(floor.values()):.2f}"}
-        )
+        rows.append(row({"phase": "floor of the step phases", "floor s": f"{sum(floor.values()):.2f}"}))
     m = solver.model if solver is not None else None
     size = f"{m.element_count:,} hexes, {m.node_count:,} nodes; " if m is not None else ""
     print_table(

@@ -138,11 +138,7 @@ class ResultWriter:
     """Creates (or, with resume, reopens) a result file and appends frames."""
 
     def __init__(
-        self,
-        path: str | Path,
-        header: ResultHeader | None = None,
-        resume: bool = False,
-        frames: int | None = None,
+        self, path: str | Path, header: ResultHeader | None = None, resume: bool = False, frames: int | None = None
     ):
         self.path = Path(path)
         if resume:
