@@ -44,6 +44,17 @@ def import_all() -> list[str]:
     return failed
 
 
+def block_dims(module) -> list[int]:
+    """The block sizes the module's kernels are launched with: its default, and linalg.ROW_LANES
+    for a module with a row kernel's "_lanes" twin (lcewarp.device.launch_rows)."""
+    from lcewarp.kernels.mechanics.linalg import ROW_LANES
+
+    dims = [module.options["block_dim"]]
+    if any(key.endswith("_lanes") for key in module.kernels):
+        dims.append(int(ROW_LANES))
+    return dims
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--arch", type=int, default=90, help="CUDA compute capability x 10 (H100 and H200: 90)")
@@ -63,18 +74,24 @@ def main():
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as scratch:
         for name, module in kernel_modules("").items():
-            identifier = module.get_module_identifier()
-            if f"{identifier}/{identifier}{suffix}" in entries:
-                continue
-            target = Path(scratch) / identifier
-            try:
-                wp.compile_aot_module(module, arch=a.arch, module_dir=target)
-            except Exception as exc:  # noqa: BLE001 (reported: a kernel that does not compile for CUDA)
-                skipped.append(f"{name}: {type(exc).__name__}: {exc}"[:200])
-                continue
-            for f in target.iterdir():
-                entries[f"{identifier}/{f.name}"] = f.read_bytes()
-            built += 1
+            default = module.options["block_dim"]
+            for block_dim in block_dims(module):
+                # A launch with its own block_dim loads the module compiled for it, under another hash.
+                module.options["block_dim"] = block_dim
+                identifier = module.get_module_identifier()
+                try:
+                    if f"{identifier}/{identifier}{suffix}" in entries:
+                        continue
+                    target = Path(scratch) / identifier
+                    wp.compile_aot_module(module, arch=a.arch, module_dir=target)
+                except Exception as exc:  # noqa: BLE001 (reported: a kernel that does not compile for CUDA)
+                    skipped.append(f"{name} (block_dim {block_dim}): {type(exc).__name__}: {exc}"[:200])
+                    continue
+                finally:
+                    module.options["block_dim"] = default
+                for f in target.iterdir():
+                    entries[f"{identifier}/{f.name}"] = f.read_bytes()
+                built += 1
     a.out.parent.mkdir(parents=True, exist_ok=True)
     with tarfile.open(a.out, "w:gz") as tar:
         for path, data in sorted(entries.items()):

@@ -1,6 +1,6 @@
 """Kernels of the coupled time step itself (lcewarp/simulation.py launches them): the guess of the
-next shape from the last two, the intensity averaged over a predictor-corrector step, and the
-local error estimate of a split step. Units: um, mW/cm^2, s."""
+next shape from the last two, the intensity averaged over a predictor-corrector step, the local
+error estimate of a split step, and the gathers of a recorded frame. Units: um, mW/cm^2, s."""
 
 import warp as wp
 
@@ -49,3 +49,36 @@ def split_error_estimate(
     i = wp.tid()
     e = wp.float64(0.5) * dt * gamma_per_intensity * trans[i] * wp.abs(intensity_now[i] - intensity_before[i])
     wp.atomic_max(out, 0, e)
+
+
+@wp.kernel(enable_backward=False)
+def gather_surface(
+    # State in:
+    positions: wp.array(dtype=wp.vec3d),
+    trans: wp.array(dtype=wp.float64),
+    # In:
+    nodes: wp.array(dtype=wp.int32),
+    # Out:
+    surface_positions: wp.array(dtype=wp.vec3f),
+    surface_trans: wp.array(dtype=wp.float32),
+):
+    """The positions (um) and trans fraction of the surface nodes, in the float32 a result stores
+    them in, so that a frame downloads the surface alone."""
+    k = wp.tid()
+    n = nodes[k]
+    surface_positions[k] = wp.vec3f(positions[n])
+    surface_trans[k] = wp.float32(trans[n])
+
+
+@wp.kernel(enable_backward=False)
+def gather_positions(
+    # State in:
+    positions: wp.array(dtype=wp.vec3d),
+    # In:
+    nodes: wp.array(dtype=wp.int32),
+    # Out:
+    out: wp.array(dtype=wp.vec3d),
+):
+    """out[k] = positions[nodes[k]] (um): the top faces a frame measures its tips on."""
+    k = wp.tid()
+    out[k] = positions[nodes[k]]

@@ -48,8 +48,10 @@ class Engine(Protocol):
     def advance(self, t: float, on_step=None) -> None:
         """Advance to time t (s); on_step(t) after every internal step (progress)."""
 
-    def frame(self, fields: list) -> Frame:
-        """The current instant as a frame, with the per-node fields asked for."""
+    def frame(self, fields: list, checkpoint: bool = True) -> Frame:
+        """The current instant as a frame, with the per-node fields asked for; with checkpoint, also
+        the state a run can be resumed from (the finite-element engine then forgets a kept
+        stiffness, so that the resumed run repeats this one)."""
 
     def log(self) -> dict | None:
         """The run log stored with the result (None: none)."""
@@ -68,6 +70,8 @@ class FiniteElementEngine:
     resumable = True
 
     def __init__(self, scene, mesh, model, simulation, lights, names, rest_centers, effects):
+        import warp as wp
+
         from lcewarp.device import device_description
         from lcewarp.observables import TopFaces
         from lcewarp.state import State
@@ -82,6 +86,12 @@ class FiniteElementEngine:
         self.state = State(model)
         self.top = TopFaces(mesh)
         self.steps = 0
+        with wp.ScopedDevice(model.device):  # a frame's gathers, on the device
+            self._surface_index = wp.array(surface_nodes, dtype=wp.int32)
+            self._surface_positions = wp.zeros(len(surface_nodes), dtype=wp.vec3f)
+            self._surface_trans = wp.zeros(len(surface_nodes), dtype=wp.float32)
+            self._top_index = wp.array(self.top.nodes, dtype=wp.int32)
+            self._top_positions = wp.zeros(len(self.top.nodes), dtype=wp.vec3d)
 
     def geometry(self) -> dict:
         mesh = self.mesh
@@ -112,17 +122,27 @@ class FiniteElementEngine:
                 on_step(state.time)
         state.time = float(t)
 
-    def frame(self, fields: list) -> Frame:
-        from lcewarp.device import host_copy
+    def frame(self, fields: list, checkpoint: bool = True) -> Frame:
+        from lcewarp.device import host_copy, launch
+        from lcewarp.kernels import simulation as kernels
 
-        state, simulation = self.state, self.simulation
+        state, simulation, device = self.state, self.simulation, self.device
         simulation.update_light(state)
-        if simulation.solver is not None:
+        if checkpoint and simulation.solver is not None:
             # A run resumed from this frame starts without a kept stiffness: so does this one.
             simulation.solver.forget_tangent()
-        x = host_copy(state.positions)
-        trans = host_copy(state.trans_fraction)
-        tip, twist = self.top.measure(x)
+        launch(
+            kernels.gather_surface,
+            len(self.surface_nodes),
+            [state.positions, state.trans_fraction, self._surface_index],
+            [self._surface_positions, self._surface_trans],
+            device,
+        )
+        top = self._top_positions
+        launch(kernels.gather_positions, len(self.top.nodes), [state.positions, self._top_index], [top], device)
+        tip, twist = self.top.measure_top(host_copy(top))
+        x = host_copy(state.positions) if checkpoint or "positions" in fields else None
+        trans = host_copy(state.trans_fraction) if checkpoint or "trans_fraction" in fields else None
         values = {"positions": x, "trans_fraction": trans}
         if "intensity" in fields:
             values["intensity"] = host_copy(state.intensity)
@@ -131,13 +151,14 @@ class FiniteElementEngine:
             time=state.time,
             tip=tip,
             twist=twist,
-            surface_positions=x[self.surface_nodes].astype(np.float32),
-            surface_trans_fraction=trans[self.surface_nodes].astype(np.float32),
+            surface_positions=host_copy(self._surface_positions),
+            surface_trans_fraction=host_copy(self._surface_trans),
             light_on=np.array([light.is_on(state.time) for light in self.lights], dtype=np.int8),
-            positions=x,
-            trans_fraction=trans,
+            positions=x if checkpoint else None,
+            trans_fraction=trans if checkpoint else None,
             fields={n: values[n] for n in fields},
-            shape_history=history.snapshot() if history is not None else None,
+            shape_history=history.snapshot() if checkpoint and history is not None else None,
+            log=self.log() if checkpoint else None,
         )
 
     def log(self) -> dict:

@@ -246,8 +246,9 @@ class EquilibriumSolver:
         """A sum over the nodes: block-wide tile reductions on CUDA (one atomic per block), a serial
         launch on the CPU (deterministic order)."""
         m = self.model
+        count = inputs[0].shape[0]  # the fine level's nodes, or a coarse level's (the smoother bounds)
         if self._use_graph:
-            blocks = (m.node_count + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
+            blocks = (count + linalg.DOT_BLOCK - 1) // linalg.DOT_BLOCK
             wp.launch(
                 tiled,
                 dim=blocks * linalg.DOT_BLOCK,
@@ -257,7 +258,7 @@ class EquilibriumSolver:
                 device=m.device,
             )
         else:
-            launch(serial, m.node_count, inputs, outputs, m.device)
+            launch(serial, count, inputs, outputs, m.device)
 
     def dot(self, a, b) -> float:
         """a . b as a Python float (synchronizes)."""

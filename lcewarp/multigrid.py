@@ -394,14 +394,14 @@ class MultigridPreconditioner:
 
     def _lambda_max(self, k: int, iterations: int = 40) -> float:
         """Largest eigenvalue of D^-1 A on level k by power iteration (x 1.3: an underestimate
-        would make the Chebyshev smoother, hence the preconditioner, indefinite)."""
-        lv = self.levels[k]
+        would make the Chebyshev smoother, hence the preconditioner, indefinite). The iterate is
+        normalized on the device; only the last norm comes to the host."""
+        lv, solver = self.levels[k], self.solver
         m = lv.model
         rng = np.random.default_rng(7)
-        free = (~m.fixed_mask).astype(np.float64)
-        x_host = rng.standard_normal((m.node_count, 3)) * free
-        x = wp.array(x_host, dtype=wp.vec3d, device=m.device)
-        lam = 1.0
+        x_host = rng.standard_normal((m.node_count, 3)) * (~m.fixed_mask)
+        x = wp.array(x_host / max(np.linalg.norm(x_host), 1e-300), dtype=wp.vec3d, device=m.device)
+        norm_sq = wp.zeros(1, dtype=wp.float64, device=m.device)
         for _ in range(iterations):
             self._matvec(k, x, lv.tmp)
             wp.launch(
@@ -411,12 +411,9 @@ class MultigridPreconditioner:
                 outputs=[lv.e],
                 device=m.device,
             )
-            y = lv.e.numpy()
-            y_norm = np.linalg.norm(y)
-            lam = float(y_norm / max(np.linalg.norm(x_host), 1e-300))  # x_host: what x holds, kept on the host
-            x_host = y / max(y_norm, 1e-300)
-            x.assign(x_host)
-        return 1.3 * lam
+            solver._dot(lv.e, lv.e, norm_sq)
+            wp.launch(linalg.normalize, dim=m.node_count, inputs=[lv.e, norm_sq], outputs=[x], device=m.device)
+        return 1.3 * float(np.sqrt(norm_sq.numpy()[0]))  # |D^-1 A x| for the unit x of the last iteration
 
     @property
     def level_sizes(self) -> list[int]:

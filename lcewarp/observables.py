@@ -35,7 +35,10 @@ class TopFaces:
 
     def measure(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tip (P, 3) um, twist (P,) deg) for node positions (N, 3) um."""
-        top = positions[self.nodes]
+        return self.measure_top(positions[self.nodes])
+
+    def measure_top(self, top: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """measure() from the positions (um) of the top-face nodes alone, in the order of ``nodes``."""
         centroid = self._mean(top)
         tip = centroid - self.rest_centroid
         q = top - centroid[self.structure]

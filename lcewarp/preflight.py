@@ -252,7 +252,8 @@ def plan_scene(scene: Scene) -> Plan:
         surface = nodes
         disks = scene.reduced.disks * scene.reduced.cells if sim.model == "discrete" else 1
         device = structures * (disks * 64 + per_post * 48)
-    static = nodes * (24 + 4 + 2 * 56) + hexes * 32 + surface * (4 + 20) + LOG_BYTES
+    # The run log is stored once and in each of the two checkpoint slots.
+    static = nodes * (24 + 4 + 2 * 56) + hexes * 32 + surface * (4 + 20) + 3 * LOG_BYTES
     per_frame = 8 + structures * 32 + surface * 16 + lights + nodes * sum(FIELD_BYTES[f] for f in fields)
     return Plan(
         name=sim.name,

@@ -7,8 +7,9 @@
 analytic or discrete) and :func:`time_loop` advances it from frame time to frame time
 (output.frame_every; the engine steps by simulation.dt inside, cut at light switches). Frames go
 to the HDF5 result as they are made; Ctrl-C, SIGTERM or a failed step leave a valid file holding
-every frame so far, and ``resume=True`` continues from its last frame with the wall time and the
-run log carried on. An existing result is replaced only with ``overwrite=True``. USD, XDMF and
+every frame so far, and ``resume=True`` continues from its last checkpoint (every frame, or every
+output.checkpoint_every) with the wall time and the run log carried on, the frames after it
+recomputed to the same bits. An existing result is replaced only with ``overwrite=True``. USD, XDMF and
 plots are written from the HDF5 file at the end.
 """
 
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcewarp.scene import Scene, SceneError, load_scene, scene_to_toml
+from lcewarp.scene import Scene, SceneError, checkpoint_stride, load_scene, scene_to_toml
 
 
 @dataclass
@@ -193,6 +194,11 @@ def time_loop(engine, h5_path: Path | None, checkpoint=None, progress: bool = Fa
     scene = engine.scene
     fields = list(dict.fromkeys(scene.output.fields))
     times = frame_times(scene.simulation.duration, scene.output.frame_every)
+    stride = checkpoint_stride(scene.output)
+
+    def frame(k: int):  # frame k of times; the first, the last and every stride-th carry a checkpoint
+        return engine.frame(fields, checkpoint=k % stride == 0 or k == len(times) - 1)
+
     recorder = Recorder(fields)
     first, writer = 0, None
     if checkpoint is not None:
@@ -206,13 +212,13 @@ def time_loop(engine, h5_path: Path | None, checkpoint=None, progress: bool = Fa
     guard = RunGuard(writer, bar, engine.log)
     with guard:
         if first == 0:
-            recorder.add(engine.frame(fields), writer)
-        for target in times[max(first, 1) :]:
+            recorder.add(frame(0), writer)
+        for k in range(max(first, 1), len(times)):
             try:
-                engine.advance(float(target), on_step=bar.update if bar is not None else None)
+                engine.advance(float(times[k]), on_step=bar.update if bar is not None else None)
             except StepFailed as err:
                 raise StepFailed(f"{err}; the {recorder.count} frames written so far are kept") from err
-            recorder.add(engine.frame(fields), writer)
+            recorder.add(frame(k), writer)
         guard.complete = True
     files = {}
     if h5_path is not None:

@@ -17,7 +17,7 @@ per problem. Numbers are strict: an integer is a fine float, true/false or "3" i
                    type = "mesh": file, scale, rotate (deg), center, placement, director, clamp, anchor,
                    anchor_radius, voxel
     [[lights]]    direction, intensity (mW/cm^2), on (list of [start, end] s), lamp_pair, half_angle (deg)
-    [output]      dir, frame_every (s), fields, usd, xdmf, plots, movie
+    [output]      dir, frame_every (s), checkpoint_every (s), fields, usd, xdmf, plots, movie
 """
 
 from __future__ import annotations
@@ -172,6 +172,7 @@ class LightSection(_Section):
 class OutputSection(_Section):
     dir: str = "results"
     frame_every: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)] = 1.0  # s
+    checkpoint_every: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)] | None = None  # s; unset: each frame
     fields: list[Literal["positions", "trans_fraction", "intensity"]] = ["trans_fraction"]
     usd: Flag = True
     xdmf: Flag = True
@@ -186,6 +187,15 @@ class OutputSection(_Section):
         if movie and importlib.util.find_spec("imageio_ffmpeg") is None:
             raise ValueError("output.movie = true needs imageio-ffmpeg: pip install 'lcewarp[track]'")
         return movie
+
+
+def checkpoint_stride(output: OutputSection, exact: bool = True) -> float:
+    """Frames from one checkpoint to the next (output.checkpoint_every / output.frame_every; 1 if
+    unset), rounded to a whole number unless exact is False."""
+    if output.checkpoint_every is None:
+        return 1
+    ratio = output.checkpoint_every / output.frame_every
+    return max(1, round(ratio)) if exact else ratio
 
 
 class Scene(_Section):
@@ -204,6 +214,12 @@ class Scene(_Section):
             problems.append(
                 f"output.frame_every = {self.output.frame_every} s is shorter than simulation.dt = "
                 f"{self.simulation.dt} s (frames are written at step ends)"
+            )
+        every, ratio = self.output.checkpoint_every, checkpoint_stride(self.output, exact=False)
+        if every is not None and (round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio):
+            problems.append(
+                f"output.checkpoint_every = {every} s is not a whole number of output.frame_every = "
+                f"{self.output.frame_every} s (checkpoints go with frames)"
             )
         if _geometry_checked(info):
             problems += geometry_problems(self, layouts=False)

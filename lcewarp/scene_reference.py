@@ -72,6 +72,7 @@ UNITS = {
     "lights.on": "s",
     "lights.half_angle": "deg",
     "output.frame_every": "s",
+    "output.checkpoint_every": "s",
     "reduced.penetration_depth": "um",
     "reduced.l_shadow": "um",
     "reduced.p_light": "uN/um^3",
@@ -177,6 +178,7 @@ MEANINGS = {
     "lights.half_angle": "angle of each source of a lamp pair from direction",
     "output.dir": "output folder (relative to the working directory)",
     "output.frame_every": "time between recorded frames",
+    "output.checkpoint_every": "time between the frames that also hold the state a run resumes from; unset: each frame",
     "output.fields": "per-node fields stored every frame",
     "output.usd": "write the animated USD stage",
     "output.xdmf": "write the XDMF sidecar (ParaView)",
@@ -219,7 +221,8 @@ INTROS = {
 # Rules that involve several fields (checked when the scene is loaded, before any work).
 RULES = [
     "`simulation.dt` must not exceed `simulation.duration`; `output.frame_every` must be at least "
-    "`simulation.dt` (frames are written at step ends).",
+    "`simulation.dt` (frames are written at step ends); `output.checkpoint_every` is a whole number of "
+    "`output.frame_every`.",
     "`simulation.temperature_schedule` times increase strictly, and the schedule starts below T_NI = 92 degC.",
     "A structure's voxel (its own `voxel`, else `simulation.voxel`) may not exceed its size, height, "
     "width, thickness or arm length.",

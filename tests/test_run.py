@@ -123,6 +123,51 @@ def test_resume_with_a_kept_stiffness_gives_the_uninterrupted_result(tmp_path, m
     assert np.array_equal(resumed["fields/positions"], reference.fields["positions"])
 
 
+def sparse_checkpoint_scene(checkpoint_every):
+    scene = tiny_scene(checkpoint_every=checkpoint_every)  # frames every 2 s, steps of 2 s
+    scene["simulation"]["tangent"] = "reuse"
+    return scene
+
+
+def test_resume_from_a_checkpoint_frames_back_recomputes_them_to_the_same_bits(tmp_path, monkeypatch):
+    """Checkpoints every third frame (output.checkpoint_every), a kept stiffness: stopped two frames
+    past the checkpoint at 6 s, the file keeps all six frames; resuming drops the two, recomputes
+    them from 6 s to the uninterrupted run's bits, and the solver's effort adds up as in one run."""
+    reference = lcewarp.run(sparse_checkpoint_scene(6.0), out_dir=tmp_path / "ref")
+    original = _interrupt_at_step(monkeypatch, 6)  # in the step from 10 to 12 s
+    with pytest.raises(RunInterrupted):
+        lcewarp.run(sparse_checkpoint_scene(6.0), out_dir=tmp_path / "cut")
+    monkeypatch.setattr(Simulation, "step", original)
+    cut = read_result(tmp_path / "cut" / "tiny.h5")
+    assert cut["time"].tolist() == [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]
+    assert sorted(cut["checkpoint/time"].tolist()) == [0.0, 6.0]
+    resumed = lcewarp.run(sparse_checkpoint_scene(6.0), out_dir=tmp_path / "cut", resume=True)
+    assert resumed.resumed_at == 6.0
+    stored = read_result(tmp_path / "cut" / "tiny.h5")
+    assert np.array_equal(stored["time"], reference.time)
+    assert np.array_equal(stored["tip"], reference.tip)
+    assert np.array_equal(stored["fields/positions"], reference.fields["positions"])
+    assert np.array_equal(stored["fields/trans_fraction"], reference.fields["trans_fraction"])
+    for counter in ("mechanics_solves", "newton_iterations", "cg_iterations", "stiffness_assemblies", "substeps"):
+        assert stored["log"][counter] == getattr(reference.log, counter)
+    # The surface a frame stores is its nodes' positions, rounded to float32 (gathered on the device).
+    surface = stored["surface_nodes"]
+    assert np.array_equal(stored["surface_positions"], stored["fields/positions"][:, surface].astype(np.float32))
+    assert np.array_equal(
+        stored["surface_trans_fraction"], stored["fields/trans_fraction"][:, surface].astype(np.float32)
+    )
+
+
+def test_sparse_checkpoints_keep_the_stiffness_longer_and_the_same_equilibria():
+    """A frame without a checkpoint keeps the stiffness: fewer assemblies, the same shapes to the
+    solver's tolerance."""
+    every = lcewarp.run(sparse_checkpoint_scene(None), write_files=False)
+    sparse = lcewarp.run(sparse_checkpoint_scene(12.0), write_files=False)
+    assert sparse.log.stiffness_assemblies < every.log.stiffness_assemblies
+    assert np.abs(every.tip).max() > 0.1
+    assert np.allclose(sparse.tip, every.tip, rtol=0.0, atol=1e-4)
+
+
 def test_resume_refuses_a_different_scene(tmp_path):
     lcewarp.run(tiny_scene(duration=4.0), out_dir=tmp_path)
     with pytest.raises(lcewarp.scene.SceneError, match="different scene"):

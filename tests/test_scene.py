@@ -67,6 +67,8 @@ BAD = [
     ({"lights": [{"on": [[0.0, 10.0], [5.0, 20.0]]}]}, "must not overlap"),
     ({"output": {"fields": ["stress"]}}, "output.fields"),
     ({"output": {"frame_every": 0.1}}, "shorter than simulation.dt"),
+    ({"output": {"frame_every": 2.0, "checkpoint_every": 3.0}}, "output.checkpoint_every = 3.0 s is not a whole"),
+    ({"output": {"frame_every": 2.0, "checkpoint_every": 1.0}}, "output.checkpoint_every = 1.0 s is not a whole"),
 ]
 
 

@@ -9,7 +9,9 @@ mesh, one BVH, one equilibrium solve per step for all posts), timed one Simulati
   Newton iterations and steps (simulation.tangent = "reuse");
 - ``run/showcase-400posts``: the whole showcase run (scenes/arrays/showcase-20x20-lamp-pair.toml,
   120 s lit + 120 s dark, no files written), with the library's defaults (tangent newton, float64);
-  ``-reuse``: the same with the stiffness kept; ``-reuse-f32``: kept and stored in float32;
+  ``-reuse``: the same with the stiffness kept; ``-reuse-f32``: kept and stored in float32 (these
+  three with a checkpoint every frame, as the library does by default); ``-scene``: the scene file's
+  own settings (kept, float32, a checkpoint every 40 s);
 - ``effects/...``: a step with the effects the scene picks (auto) against every effect forced on.
 
 Figures: the wall time per simulated second, Newton/PCG iterations and stiffness assemblies per
@@ -97,12 +99,13 @@ def effects_case(device: str, kind: str, forced: bool) -> Timed:
     return step_case(device, scene, 1.0, FORCED if forced else (), split=False)
 
 
-# The tips of the showcase runs of this process, by (tangent, stiffness precision): a variant names
-# its distance from the default run when both ran in one call of the runner.
+# The tips of the showcase runs of this process, by (tangent, stiffness precision, checkpoint_every):
+# a variant names its distance from the default run when both ran in one call of the runner.
 _SHOWCASE_TIPS = {}
+_DEFAULTS = ("newton", "float64", 4.0)  # 4.0: the scene's frame_every, a checkpoint every frame
 
 
-def showcase_case(device: str, tangent: str = "newton", precision: str = "float64") -> Timed:
+def showcase_case(device: str, tangent: str = "newton", precision: str = "float64", checkpoint_every=4.0) -> Timed:
     import lcewarp
 
     scene = ROOT / "scenes" / "arrays" / "showcase-20x20-lamp-pair.toml"
@@ -111,12 +114,14 @@ def showcase_case(device: str, tangent: str = "newton", precision: str = "float6
         "lights.0.on=[[0.0, 120.0]]",
         f'simulation.tangent="{tangent}"',
         f'simulation.stiffness_precision="{precision}"',
+        f"output.checkpoint_every={checkpoint_every}",
     ]
     last = {}
+    key = (tangent, precision, checkpoint_every)
 
     def call():
         last["result"] = lcewarp.run(scene, overrides=overrides, device=device, write_files=False)
-        _SHOWCASE_TIPS[(tangent, precision)] = last["result"].tip
+        _SHOWCASE_TIPS[key] = last["result"].tip
 
     def figure(seconds):
         r = last["result"]
@@ -126,8 +131,8 @@ def showcase_case(device: str, tangent: str = "newton", precision: str = "float6
             f"{log.newton_iterations} Newton / {log.cg_iterations} PCG iterations / "
             f"{log.stiffness_assemblies} assemblies"
         )
-        reference = _SHOWCASE_TIPS.get(("newton", "float64"))
-        if (tangent, precision) != ("newton", "float64") and reference is not None and reference.shape == r.tip.shape:
+        reference = _SHOWCASE_TIPS.get(_DEFAULTS)
+        if key != _DEFAULTS and reference is not None and reference.shape == r.tip.shape:
             text += f", tips within {np.abs(r.tip - reference).max():.2g} um of the newton run"
         return text
 
@@ -200,6 +205,15 @@ CASES = [
         "the showcase run with the stiffness kept and stored in float32 (forces, energies and the convergence test "
         "stay float64); figure: as -reuse",
         functools.partial(showcase_case, tangent="reuse", precision="float32"),
+        "gpu",
+        repeat=1,
+        warmup=0,
+    ),
+    Case(
+        "run/showcase-400posts-scene",
+        "the showcase run with the scene file's settings: as -reuse-f32, with a checkpoint every 40 s (the frames "
+        "between keep the stiffness); figure: as -reuse",
+        functools.partial(showcase_case, tangent="reuse", precision="float32", checkpoint_every=40.0),
         "gpu",
         repeat=1,
         warmup=0,

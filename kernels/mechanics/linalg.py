@@ -398,6 +398,22 @@ def residual_dots_serial(
 
 
 @wp.kernel(enable_backward=False)
+def normalize(
+    # In:
+    v: wp.array(dtype=wp.vec3d),
+    norm_sq: wp.array(dtype=wp.float64),
+    # Out:
+    out: wp.array(dtype=wp.vec3d),
+):
+    """out = v / |v| with |v|^2 = norm_sq[0] (out = 0 where v = 0)."""
+    i = wp.tid()
+    scale = ZERO
+    if norm_sq[0] > ZERO:
+        scale = ONE / wp.sqrt(norm_sq[0])
+    out[i] = v[i] * scale
+
+
+@wp.kernel(enable_backward=False)
 def dot_serial(
     # In:
     a: wp.array(dtype=wp.vec3d),

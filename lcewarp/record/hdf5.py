@@ -28,7 +28,7 @@ import numpy as np
 # h5py < 3.16) open what a newer library writes. "latest" would let HDF5 2.0 write a layout
 # message those readers cannot decode.
 LIBVER = ("v110", "v114")
-FORMAT_VERSION = 3  # 2: two checkpoint slots; 3: the shape history in each slot
+FORMAT_VERSION = 4  # 2: two checkpoint slots; 3: the shape history in each slot; 4: and the run log
 CHECKPOINT_SLOTS = 2
 LOG_BYTES = 1 << 16
 FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
@@ -37,10 +37,10 @@ FIELD_SHAPES = {"positions": (3,), "trans_fraction": (), "intensity": ()}
 @dataclass
 class Frame:
     """One recorded instant. time s; tip (P, 3) um; twist (P,) deg; surface_positions (S, 3) um;
-    surface_trans_fraction (S,); light_on (L,); fields: name -> (N, ...) per-node arrays;
-    positions (N, 3) and trans_fraction (N,) of all nodes (the checkpoint); shape_history: None or
-    (t0 s, t1 s, positions at t0 (N, 3)), the two last solved shapes (the one at t1 is positions;
-    t0 NaN and no positions if only that one was held)."""
+    surface_trans_fraction (S,); light_on (L,); positions (N, 3) and trans_fraction (N,) of all
+    nodes: the checkpoint, None in a frame that carries none; fields: name -> (N, ...) per-node
+    arrays; shape_history: None or (t0 s, t1 s, positions at t0 (N, 3)), the two last solved shapes
+    (the one at t1 is positions; t0 NaN and no positions if only that one was held)."""
 
     time: float
     tip: np.ndarray
@@ -48,10 +48,11 @@ class Frame:
     surface_positions: np.ndarray
     surface_trans_fraction: np.ndarray
     light_on: np.ndarray
-    positions: np.ndarray
-    trans_fraction: np.ndarray
+    positions: np.ndarray | None = None
+    trans_fraction: np.ndarray | None = None
     fields: dict = field(default_factory=dict)
     shape_history: tuple | None = None
+    log: dict | None = None  # the run log up to this frame, with a checkpoint (None: none kept)
 
 
 @dataclass
@@ -205,6 +206,7 @@ class ResultWriter:
         c.create_dataset("trans_fraction", shape=(CHECKPOINT_SLOTS, N), dtype=np.float64)
         c.create_dataset("previous_positions", shape=(CHECKPOINT_SLOTS, N, 3), dtype=np.float64)
         c.create_dataset("history_time", data=np.full((CHECKPOINT_SLOTS, 2), np.nan))  # (t0, t1); NaN: no history
+        c.create_dataset("log", shape=(CHECKPOINT_SLOTS, LOG_BYTES), dtype=np.uint8)  # the run log at the slot's frame
         c.create_dataset("time", data=np.full(CHECKPOINT_SLOTS, -np.inf))  # -inf: slot not written yet
         s = f.create_group("status")
         s.create_dataset("complete", data=np.zeros(1, dtype=np.int8))
@@ -245,9 +247,15 @@ class ResultWriter:
         t.resize(k + 1, axis=0)
         t[k] = frame.time
         f.flush()
-        # The checkpoint goes last, into the older of its two slots, that slot's time after its
-        # state: a writer killed anywhere leaves the newer slot whole (its time marks it), one
-        # frame behind `time` at worst; resuming then drops that frame and recomputes it.
+        self.frames = k + 1
+        if frame.positions is not None:
+            self._checkpoint(frame)
+
+    def _checkpoint(self, frame: Frame) -> None:
+        f = self.file
+        # The checkpoint goes after its frame, into the older of its two slots, that slot's time
+        # after its state: a writer killed anywhere leaves the newer slot whole (its time marks
+        # it); resuming drops the frames written after it and recomputes them.
         slot = int(np.argmin(f["checkpoint/time"][...]))
         where = slot if f["checkpoint/positions"].ndim == 3 else Ellipsis  # format 1 files: one slot
         f["checkpoint/positions"][where] = frame.positions
@@ -257,10 +265,11 @@ class ResultWriter:
             f["checkpoint/history_time"][slot] = (history[0], history[1]) if history is not None else (np.nan, np.nan)
             if history is not None and history[2] is not None:
                 f["checkpoint/previous_positions"][slot] = history[2]
+        if "checkpoint/log" in f and frame.log is not None:  # format 4
+            f["checkpoint/log"][slot] = log_bytes(frame.log)
         f.flush()
         f["checkpoint/time"][slot] = frame.time
         f.flush()
-        self.frames = k + 1
 
     def close(self, complete: bool, wall_time: float, log: dict | None = None) -> None:
         """Mark the file complete or not; wall_time (s) is this writer's, added to the time of the
@@ -271,10 +280,7 @@ class ResultWriter:
         self.file["status/complete"][0] = int(complete)
         self.file["status/wall_time"][0] = self.previous_wall_time + wall_time
         if log is not None and "status/log" in self.file:
-            text = json.dumps(log).encode()[: LOG_BYTES - 1]
-            buf = np.zeros(LOG_BYTES, dtype=np.uint8)
-            buf[: len(text)] = np.frombuffer(text, dtype=np.uint8)
-            self.file["status/log"][...] = buf
+            self.file["status/log"][...] = log_bytes(log)
         self.file.flush()
         self.file.close()
 
@@ -318,13 +324,25 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
             frames=frames,
             scene=str(f.attrs["scene"]),
             shape_history=history,
-            log=_read_log(f),
+            log=_read_log(f, slot),
             wall_time=float(f["status/wall_time"][0]),
         )
 
 
-def _read_log(f: h5py.File) -> dict:
-    raw = f["status/log"][...].tobytes().rstrip(b"\0") if "status/log" in f else b""
+def log_bytes(log: dict) -> np.ndarray:
+    """A run log as the zero-padded UTF-8 JSON of LOG_BYTES a result stores."""
+    text = json.dumps(log).encode()[: LOG_BYTES - 1]
+    buf = np.zeros(LOG_BYTES, dtype=np.uint8)
+    buf[: len(text)] = np.frombuffer(text, dtype=np.uint8)
+    return buf
+
+
+def _read_log(f: h5py.File, slot: int | None = None) -> dict:
+    """The run log of a result (status/log), or the one kept with checkpoint slot (format 4)."""
+    if slot is not None and "checkpoint/log" in f:
+        raw = f["checkpoint/log"][slot].tobytes().rstrip(b"\0")
+    else:
+        raw = f["status/log"][...].tobytes().rstrip(b"\0") if "status/log" in f else b""
     return json.loads(raw) if raw else {}
 
 

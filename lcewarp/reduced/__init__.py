@@ -140,7 +140,7 @@ class ReducedEngine:
         if on_step is not None:
             on_step(self.time)
 
-    def frame(self, fields: list) -> Frame:
+    def frame(self, fields: list, checkpoint: bool = True) -> Frame:
         tip, twist, x, trans, intensity = self.reduced_model.snapshot()
         values = {"positions": x, "trans_fraction": trans, "intensity": intensity}
         return Frame(
