@@ -175,7 +175,7 @@ def transpose_prolongation(parents: np.ndarray, weights: np.ndarray, coarse_coun
     coarse, w = parents.ravel(), weights.ravel()
     keep = (coarse >= 0) & (w != 0.0)
     fine, coarse, w = fine[keep], coarse[keep], w[keep]
-    order = np.lexsort((fine, coarse))
+    order = np.argsort(coarse, kind="stable")  # fine ascends already: stable keeps it within a row
     offsets = np.zeros(coarse_count + 1, dtype=np.int32)
     offsets[1:] = np.cumsum(np.bincount(coarse, minlength=coarse_count))
     return offsets, fine[order].astype(np.int32), w[order].astype(np.float64)

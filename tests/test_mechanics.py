@@ -468,7 +468,7 @@ def test_multigrid_prolongation_is_trilinear_interpolation_on_every_level():
     out exact on the fine nodes, and every fine node interpolates only from corners of one coarse
     cell that contains it, with weights in {0, 1/8, 1/4, 1/2, 1} summing to 1. Checked on two
     structures of different voxel sizes (a bent, odd-sized L shape and a post), every level."""
-    from lcewarp.multigrid import coarsen
+    from lcewarp.multigrid import coarsen, transpose_prolongation
 
     cells = np.zeros((5, 3, 7), dtype=bool)
     cells[:, :, :2] = True
@@ -497,6 +497,15 @@ def test_multigrid_prolongation_is_trilinear_interpolation_on_every_level():
         fine = children[cell, octant]
         assert np.array_equal(np.sort(fine), np.arange(mesh.element_count))
         np.testing.assert_allclose(Xh[fine, 0], 0.5 * (Xch[cell, 0] + Xch[cell, octant]), atol=1e-9)
+        # P^T by rows is the transpose of the dense P, fine nodes ascending within each row.
+        P = np.zeros((mesh.node_count, cmesh.node_count))
+        np.add.at(P, (np.repeat(np.arange(mesh.node_count), 8), parents.ravel()), weights.ravel())
+        offsets, fine_nodes, fine_weights = transpose_prolongation(parents, weights, cmesh.node_count)
+        PT = np.zeros_like(P.T)
+        rows = np.repeat(np.arange(cmesh.node_count), np.diff(offsets))
+        PT[rows, fine_nodes] = fine_weights
+        assert np.array_equal(PT, P.T) and np.all(fine_weights != 0.0)
+        assert all(np.all(np.diff(fine_nodes[a:b]) > 0) for a, b in zip(offsets[:-1], offsets[1:]))
         mesh, fixed = cmesh, cfixed
         levels += 1
     assert levels >= 2
