@@ -75,14 +75,15 @@ class FiniteElementEngine:
         from lcewarp.device import device_description
         from lcewarp.observables import TopFaces
         from lcewarp.state import State
+        from lcewarp.topology import surface_numbering
 
         self.scene, self.mesh, self.model, self.simulation = scene, mesh, model, simulation
         self.lights, self.structure_names, self.rest_centers, self.effects = lights, names, rest_centers, effects
         self.device = model.device
         self.device_label = f"{device_description(model.device)} ({model.device})"
-        surface_nodes, surface_quads = np.unique(mesh.boundary_quads, return_inverse=True)
+        surface_nodes, surface_quads = surface_numbering(mesh)
         self.surface_nodes = surface_nodes  # boundary nodes (indices into the mesh's nodes)
-        self.surface_quads = surface_quads.reshape(-1, 4)  # boundary quads as indices into surface_nodes
+        self.surface_quads = surface_quads  # boundary quads as indices into surface_nodes
         self.state = State(model)
         self.top = TopFaces(mesh)
         self.steps = 0

@@ -17,6 +17,7 @@ import warp as wp
 from lcewarp.device import launch_rows
 from lcewarp.geometry.voxel import quad_normals
 from lcewarp.kernels import optics
+from lcewarp.topology import surface_numbering
 
 
 @dataclass(frozen=True)
@@ -259,7 +260,7 @@ class LightTransport:
         4.29e4 (6.9e3 against 1.82e4 at rest), the stage 1.49e5 instead of 1.69e5. The CPU keeps
         index order, which splits the work evenly between its threads."""
         m = self.model
-        boundary = np.unique(m.mesh.boundary_quads).astype(np.int32)
+        boundary = surface_numbering(m.mesh)[0].astype(np.int32)
         self.surface_nodes, self._ties = [], []
         for k, light in enumerate(self.lights):
             if not gpu_order:

@@ -143,6 +143,16 @@ def stored_blocks(row_length):
     return slots * n + rows, rows
 
 
+def surface_numbering(mesh: HexMesh) -> tuple[np.ndarray, np.ndarray]:
+    """(the boundary nodes ascending (S,), the boundary quads (B, 4) as indices into them): what
+    np.unique(mesh.boundary_quads, return_inverse=True) gives, by a mark and a count instead of
+    a sort."""
+    on_surface = np.zeros(mesh.node_count, dtype=bool)
+    on_surface[mesh.boundary_quads.reshape(-1)] = True
+    local = np.cumsum(on_surface) - 1
+    return np.nonzero(on_surface)[0], local[mesh.boundary_quads]
+
+
 def boundary_triangles(mesh: HexMesh):
     """Boundary quads split along their 0-2 diagonal (outward, as the quads): (2B, 3) node
     indices and the owning hex of each triangle (2B,). The split matches the optics kernels."""

@@ -84,6 +84,7 @@ def test_topology_tables_of_several_structures_match_a_direct_build():
         block_sparsity,
         face_neighbors,
         node_elements,
+        surface_numbering,
     )
 
     mesh = build_hex_mesh(
@@ -102,6 +103,9 @@ def test_topology_tables_of_several_structures_match_a_direct_build():
     assert (direct < 0).sum() == len(mesh.boundary_quads)
     for got, want in zip(node_elements(mesh), _node_elements(mesh.hexes, n)):
         assert np.array_equal(got, want)
+    nodes, quads = surface_numbering(mesh)
+    unique, inverse = np.unique(mesh.boundary_quads, return_inverse=True)
+    assert np.array_equal(nodes, unique) and np.array_equal(quads, inverse.reshape(-1, 4))
 
 
 def slot_major(row_offsets, columns, element_blocks, diag_index):
