@@ -91,11 +91,23 @@ class HexMesh:
         return len(self.node_offsets) - 1
 
 
-def _voxelize(cells: np.ndarray, origin: np.ndarray, voxel: float):
-    """Nodes, hexes and boundary quads of one occupancy grid."""
+def _voxelize(cells: np.ndarray, origin: np.ndarray, voxel: float, grids: dict | None = None):
+    """Nodes, hexes and boundary quads of one occupancy grid. grids: the topology of the grids
+    voxelized before, by content (the posts of an array share their grid; only the origin differs)."""
     cells = np.asarray(cells, dtype=bool)
     if cells.ndim != 3 or not cells.any():
         raise ValueError("a structure needs a non-empty 3D occupancy grid")
+    grids = {} if grids is None else grids
+    key = (cells.shape, cells.tobytes())
+    if key not in grids:
+        grids[key] = _grid_topology(cells)
+    hexes, boundary_quads, boundary_element, node_ijk = grids[key]
+    positions = np.asarray(origin, dtype=np.float64)[None, :] + voxel * node_ijk.astype(np.float64)
+    return positions, hexes, boundary_quads, boundary_element, node_ijk
+
+
+def _grid_topology(cells: np.ndarray):
+    """(hexes, boundary quads, their hexes, node grid indices) of a non-empty occupancy grid."""
     nx, ny, nz = cells.shape
     cell_ijk = np.argwhere(cells)  # (E, 3), C order: x slowest
     corner_ijk = cell_ijk[:, None, :] + HEX_CORNERS[None, :, :]  # (E, 8, 3)
@@ -104,7 +116,6 @@ def _voxelize(cells: np.ndarray, origin: np.ndarray, voxel: float):
     used, inverse = np.unique(flat, return_inverse=True)
     hexes = inverse.reshape(-1, 8).astype(np.int32)
     node_ijk = np.stack(np.unravel_index(used, node_grid_shape), axis=1)
-    positions = np.asarray(origin, dtype=np.float64)[None, :] + voxel * node_ijk.astype(np.float64)
 
     # A face is on the boundary where the neighbouring cell is empty or outside the grid.
     padded = np.pad(cells, 1, constant_values=False)
@@ -117,7 +128,7 @@ def _voxelize(cells: np.ndarray, origin: np.ndarray, voxel: float):
         owners.append(idx)
     boundary_quads = np.concatenate(quads).astype(np.int32)
     boundary_element = np.concatenate(owners).astype(np.int32)
-    return positions, hexes, boundary_quads, boundary_element, node_ijk
+    return hexes, boundary_quads, boundary_element, node_ijk
 
 
 def within_anchor(positions: np.ndarray, point, radius: float, voxel: float) -> np.ndarray:
@@ -151,8 +162,9 @@ def build_hex_mesh(structures: list[StructureCells]) -> HexMesh:
         raise ValueError("a scene needs at least one structure")
     pos, hexes, quads, owners, s_node, s_elem, clamped, director = [], [], [], [], [], [], [], []
     node_offsets, element_offsets = [0], [0]
+    grids: dict = {}
     for s, st in enumerate(structures):
-        p, h, q, o, ijk = _voxelize(st.cells, st.origin, st.voxel)
+        p, h, q, o, ijk = _voxelize(st.cells, st.origin, st.voxel, grids)
         n0, e0 = node_offsets[-1], element_offsets[-1]
         pos.append(p)
         hexes.append(h + n0)
