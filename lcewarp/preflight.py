@@ -90,7 +90,8 @@ class Plan:
         return [
             f"  plan: {self.structures:,} structure(s), {mesh}; {self.lights} light(s)",
             f"  time: {self.steps:,} steps of up to {sim.dt:g} s, {self.frames:,} frames every "
-            f"{out.frame_every:g} s over {sim.duration:g} s",
+            f"{out.frame_every:g} s over {sim.duration:g} s, a checkpoint every "
+            f"{out.checkpoint_every or out.frame_every:g} s",
             f"  needs: device memory ~ {size_text(self.device_bytes)}; {files}; "
             f"fields {', '.join(self.fields) or 'none'}",
         ]
