@@ -150,8 +150,8 @@ class ReducedEngine:
             surface_positions=x.astype(np.float32),
             surface_trans_fraction=trans.astype(np.float32),
             light_on=np.array([light.is_on(self.time) for light in self.lights], dtype=np.int8),
-            positions=x,
-            trans_fraction=trans,
+            positions=x if checkpoint else None,
+            trans_fraction=trans if checkpoint else None,
             fields={n: values[n] for n in fields},
         )
 
