@@ -319,10 +319,12 @@ def structure_geometry(mesh) -> tuple[list[bool], list[tuple[float, float]]]:
     every cell centre inside its convex hull), and (size, height) um (smaller horizontal extent,
     vertical extent) for the tilt bound. The convexity of one cell layout is worked out once
     (the posts of an array share theirs)."""
-    centres = mesh.rest_positions[mesh.hexes].mean(axis=1)
+    # A voxel hex's corner 0 is its lowest: the corners give the cells' lattice positions as well
+    # as the centres would, without averaging eight corners of every hex.
+    corners = mesh.rest_positions[mesh.hexes[:, 0]]
     convex, dims, layouts = [], [], {}
     for s in range(mesh.structure_count):
-        c = centres[mesh.element_offsets[s] : mesh.element_offsets[s + 1]]
+        c = corners[mesh.element_offsets[s] : mesh.element_offsets[s + 1]]
         ijk = np.round((c - c.min(axis=0)) / float(mesh.voxel_sizes[s])).astype(np.int64)
         nodes = mesh.rest_positions[mesh.node_offsets[s] : mesh.node_offsets[s + 1]]
         lo, hi = nodes.min(axis=0), nodes.max(axis=0)
