@@ -35,7 +35,14 @@ from lcewarp.engine import build
 from lcewarp.geometry import build_hex_mesh, post_structure
 from lcewarp.kernels import optics
 from lcewarp.kernels.mechanics import hex8
-from lcewarp.light import BOUNDS_CHUNK, MIN_RAYS_PER_THREAD, DirectionalLight, LightTransport, lamp_pair
+from lcewarp.light import (
+    BOUNDS_CHUNK,
+    MIN_RAYS_PER_THREAD,
+    DirectionalLight,
+    LightTransport,
+    lamp_pair,
+    rest_unit_normals,
+)
 from lcewarp.material import Material
 from lcewarp.mechanics import EquilibriumSolver, SolverOptions
 from lcewarp.model import Model
@@ -79,6 +86,7 @@ __all__ = [
     "post_array_mesh",
     "print_table",
     "quiet_warp",
+    "rest_unit_normals",
     "samples",
     "setup",
     "timed",

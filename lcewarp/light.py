@@ -118,13 +118,21 @@ TRANSPORTS = ("march", "surface_march", "recursion")
 BOUNDS_CHUNK = 32
 
 
-def faces_along(mesh, direction, tolerance: float = 1e-6) -> np.ndarray:
-    """The nodes of the boundary faces that run along `direction` (unit) at rest: |n . d| below
-    tolerance for the face's unit normal n."""
-    X, quads = mesh.rest_positions, mesh.boundary_quads
-    normal = quad_normals(X, quads)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    return np.unique(quads[np.abs(normal @ np.asarray(direction, dtype=float)) < tolerance])
+def faces_along(mesh, direction, tolerance: float = 1e-6, unit_normals=None) -> np.ndarray:
+    """The nodes (ascending) of the boundary faces that run along `direction` (unit) at rest:
+    |n . d| below tolerance for the face's unit normal n. unit_normals: those of the boundary
+    quads at rest, if already at hand (rest_unit_normals)."""
+    quads = mesh.boundary_quads
+    normal = rest_unit_normals(mesh) if unit_normals is None else unit_normals
+    on_face = np.zeros(mesh.node_count, dtype=bool)
+    on_face[quads[np.abs(normal @ np.asarray(direction, dtype=float)) < tolerance].reshape(-1)] = True
+    return np.nonzero(on_face)[0].astype(quads.dtype)
+
+
+def rest_unit_normals(mesh) -> np.ndarray:
+    """(B, 3) outward unit normals of the boundary quads at rest."""
+    normal = quad_normals(mesh.rest_positions, mesh.boundary_quads)
+    return normal / np.linalg.norm(normal, axis=1, keepdims=True)
 
 
 class MarchScratch:
@@ -261,12 +269,13 @@ class LightTransport:
         index order, which splits the work evenly between its threads."""
         m = self.model
         boundary = surface_numbering(m.mesh)[0].astype(np.int32)
+        normals = rest_unit_normals(m.mesh) if gpu_order else None
         self.surface_nodes, self._ties = [], []
         for k, light in enumerate(self.lights):
             if not gpu_order:
                 self.surface_nodes.append(wp.array(boundary, dtype=wp.int32, device=m.device))
                 continue
-            block = self._surface_blocks(boundary, light)
+            block = self._surface_blocks(boundary, light, normals)
             self.surface_nodes.append(
                 wp.array(boundary[np.argsort(block, kind="stable")], dtype=wp.int32, device=m.device)
             )
@@ -311,14 +320,14 @@ class LightTransport:
             device=m.device,
         )
 
-    def _surface_blocks(self, boundary: np.ndarray, light) -> np.ndarray:
+    def _surface_blocks(self, boundary: np.ndarray, light, unit_normals: np.ndarray) -> np.ndarray:
         """Each boundary node's block in the first stage's GPU order (see order_first_stage) at the
         current points: 0 marched and on no face along the light, 1 on a face along it, 2 the rest."""
         m = self.model
         marched = wp.zeros(len(boundary), dtype=wp.int32, device=m.device)
         self._first_stage_marches(wp.array(boundary, dtype=wp.int32, device=m.device), light, marched)
         along = np.zeros(m.node_count, dtype=bool)
-        along[faces_along(m.mesh, light.toward_light)] = True
+        along[faces_along(m.mesh, light.toward_light, unit_normals=unit_normals)] = True
         return np.where(along[boundary], 1, np.where(marched.numpy() == 1, 0, 2))
 
     def _scratch_of(self, k: int) -> MarchScratch:

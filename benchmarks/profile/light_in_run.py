@@ -39,6 +39,7 @@ from benchmarks.common import (
     launch_rows,
     load_scene,
     optics,
+    rest_unit_normals,
     setup,
     timed,
 )
@@ -121,7 +122,7 @@ def decompose(
         rows[f"block {b} ({len(sub)} nodes)"] = (
             stage(nodes=wp.array(sub, dtype=wp.int32, device=m.device)) if len(sub) else 0.0
         )
-    block_now = light._surface_blocks(boundary, light.lights[j])
+    block_now = light._surface_blocks(boundary, light.lights[j], rest_unit_normals(m.mesh))
     rows[f"GPU order of this shape ({int((block_now != rest_blocks).sum())} nodes change block)"] = stage(
         nodes=wp.array(boundary[np.argsort(block_now, kind="stable")], dtype=wp.int32, device=m.device)
     )
@@ -196,7 +197,7 @@ def main():
             sys.exit("--decompose needs the surface march with a BVH")
         rest_points = wp.clone(light.points)
         rest_bvh = wp.Mesh(points=rest_points, indices=s.model.boundary_triangles, bvh_constructor="sah")
-        rest_blocks = light._surface_blocks(boundary_nodes, light.lights[0])
+        rest_blocks = light._surface_blocks(boundary_nodes, light.lights[0], rest_unit_normals(s.model.mesh))
     for k in range(a.steps + 1):
         best = 1e9
         for _ in range(3):
