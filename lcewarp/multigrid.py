@@ -375,9 +375,7 @@ class MultigridPreconditioner:
         s_of = m.mesh.structure_of_node[rows]
         li, lj = rows - offsets[s_of], cols - offsets[s_of]
         K = np.zeros((S, size, size))
-        for a in range(3):
-            for b in range(3):
-                K[s_of, 3 * li + a, 3 * lj + b] = vals[:, a, b]
+        K.reshape(S, size // 3, 3, size // 3, 3)[s_of, li, :, lj, :] = vals  # every 3x3 block at once
         # Constrained components and the padding of smaller structures: identity rows, then zeroed.
         dof = np.arange(size)
         free = np.zeros((S, size), dtype=bool)
