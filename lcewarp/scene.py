@@ -189,13 +189,12 @@ class OutputSection(_Section):
         return movie
 
 
-def checkpoint_stride(output: OutputSection, exact: bool = True) -> float:
-    """Frames from one checkpoint to the next (output.checkpoint_every / output.frame_every; 1 if
-    unset), rounded to a whole number unless exact is False."""
+def checkpoint_stride(output: OutputSection) -> int:
+    """Frames from one checkpoint to the next: output.checkpoint_every / output.frame_every (a
+    whole number, which the scene checks), 1 if unset."""
     if output.checkpoint_every is None:
         return 1
-    ratio = output.checkpoint_every / output.frame_every
-    return max(1, round(ratio)) if exact else ratio
+    return max(1, round(output.checkpoint_every / output.frame_every))
 
 
 class Scene(_Section):
@@ -215,8 +214,9 @@ class Scene(_Section):
                 f"output.frame_every = {self.output.frame_every} s is shorter than simulation.dt = "
                 f"{self.simulation.dt} s (frames are written at step ends)"
             )
-        every, ratio = self.output.checkpoint_every, checkpoint_stride(self.output, exact=False)
-        if every is not None and (round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio):
+        every = self.output.checkpoint_every
+        ratio = every / self.output.frame_every if every is not None else 1.0
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
             problems.append(
                 f"output.checkpoint_every = {every} s is not a whole number of output.frame_every = "
                 f"{self.output.frame_every} s (checkpoints go with frames)"
